@@ -1,0 +1,16 @@
+"""Gymnasium environments of the camera road worlds; importing this module registers
+``gvfrl/JackalLane-v0`` and ``gvfrl/TorcsLike-v0``."""
+
+import gymnasium as gym
+
+from .camera_sim import CameraSim, ImageEffects, Labels
+from .jackal import JackalLaneEnv
+from .torcs import TorcsLikeEnv, priority_probabilities
+
+__all__ = ["CameraSim", "ImageEffects", "Labels", "JackalLaneEnv", "TorcsLikeEnv",
+           "priority_probabilities"]
+
+for _id, _entry in (("gvfrl/JackalLane-v0", "gvfrl.envs.jackal:JackalLaneEnv"),
+                    ("gvfrl/TorcsLike-v0", "gvfrl.envs.torcs:TorcsLikeEnv")):
+    if _id not in gym.registry:
+        gym.register(id=_id, entry_point=_entry)

@@ -1,0 +1,163 @@
+"""Waypoint controllers: pure pursuit and the paper's random-walk exploration controller.
+
+Both output the Jackal action ``[steer (rad), target speed (m/s)]`` where steer is the bearing
+to a target point minus the yaw, clipped to [-pi/2, pi/2] (the appendix's eq. 9). For the car
+(TORCS-like) use :class:`CarPurePursuit`, which outputs ``[steer, speed_cmd]`` in [-1, 1].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .road import resample_closed
+
+__all__ = ["PurePursuit", "RandomWalkController", "CarPurePursuit"]
+
+HALF_PI = math.pi / 2
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class _Tracker:
+    """Tracks the nearest waypoint index along a closed path with a local search."""
+
+    def __init__(self, waypoints, window: int = 40):
+        self.wp = np.ascontiguousarray(waypoints, dtype=np.float64)
+        self.n = len(self.wp)
+        self.window = window
+        self.idx = None
+
+    def nearest(self, x: float, y: float) -> int:
+        if self.idx is None:
+            d = ((self.wp - (x, y)) ** 2).sum(1)
+        else:
+            cand = (self.idx + np.arange(-self.window, self.window + 1)) % self.n
+            d = np.full(self.n, np.inf)
+            d[cand] = ((self.wp[cand] - (x, y)) ** 2).sum(1)
+        self.idx = int(d.argmin())
+        return self.idx
+
+
+class PurePursuit:
+    """Steer towards the waypoint ``lookahead`` m ahead of the nearest one, at ``speed`` m/s.
+
+    Args:
+        waypoints: (N, 2) closed path in driving order (m).
+        lookahead: m; speed: m/s.
+    """
+
+    def __init__(self, waypoints, lookahead: float = 0.35, speed: float = 0.4):
+        self.path = resample_closed(np.asarray(waypoints, np.float64), 0.01)
+        self.tracker = _Tracker(self.path, window=60)
+        self.ahead = max(int(round(lookahead / 0.01)), 1)
+        self.speed = speed
+
+    def reset(self) -> None:
+        self.tracker.idx = None
+
+    def act(self, x: float, y: float, yaw: float) -> np.ndarray:
+        i = self.tracker.nearest(x, y)
+        tx, ty = self.path[(i + self.ahead) % len(self.path)]
+        steer = _wrap(math.atan2(ty - y, tx - x) - yaw)
+        return np.array([max(-HALF_PI, min(HALF_PI, steer)), self.speed], np.float32)
+
+
+class RandomWalkController:
+    """The appendix's random-walk exploration controller (eqs. 9-12).
+
+    Target poses j = 1, 2, ... follow the centre waypoints (index j mod N) plus a position noise
+    that random-walks, ``eps_j = clip(eps_{j-1} + N(0, pos_step^2 I), -pos_clip, pos_clip)``,
+    and a target speed that random-walks, ``v_j = v_{j-1} + N(0, speed_step^2)`` from
+    ``v_1 = 0.35``. The target index advances once the robot is within ``reach`` (2.5 cm) of
+    the current target (eq. 10). Action: steer = clip(bearing to target - yaw, +-pi/2),
+    speed = clip(v_j, 0.2, 0.5) (eq. 9).
+
+    The appendix's eq. 12 writes N(0, 0.02): we read 0.02 as the standard deviation (m, m/s):
+    a choice. The speed random walk itself is kept inside [speed_min, speed_max] (reflected at
+    the bounds) so that it cannot drift away for ever: a choice; eq. 11 leaves it unbounded.
+    ``target_spacing`` (m) thins the waypoints the targets step through: the paper's
+    waypoints were recorded by localization at a few cm spacing.
+    """
+
+    def __init__(self, waypoints, rng: np.random.Generator, target_spacing: float = 0.08,
+                 pos_step: float = 0.02, pos_clip: float = 0.3, speed_step: float = 0.02,
+                 speed_init: float = 0.35, speed_min: float = 0.2, speed_max: float = 0.5,
+                 reach: float = 0.025, start_index: int | None = None):
+        self.wp = resample_closed(np.asarray(waypoints, np.float64), target_spacing)
+        self.rng = rng
+        self.pos_step, self.pos_clip = pos_step, pos_clip
+        self.speed_step, self.speed_min, self.speed_max = speed_step, speed_min, speed_max
+        self.speed_init, self.reach = speed_init, reach
+        self.start_index = start_index
+        self.reset()
+
+    def reset(self, x: float | None = None, y: float | None = None) -> None:
+        """Start a new target sequence at the waypoint nearest (x, y) (or ``start_index``)."""
+        if x is not None:
+            j = int(((self.wp - (x, y)) ** 2).sum(1).argmin()) + 1
+        else:
+            j = self.start_index or 0
+        self.j = j
+        self.eps = np.zeros(2)
+        self.v = self.speed_init
+        self.target = self.wp[self.j % len(self.wp)] + self.eps
+
+    def _advance(self) -> None:
+        self.j += 1
+        self.eps = np.clip(self.eps + self.rng.normal(0.0, self.pos_step, 2),
+                           -self.pos_clip, self.pos_clip)
+        v = self.v + self.rng.normal(0.0, self.speed_step)
+        if v > self.speed_max:
+            v = 2 * self.speed_max - v
+        if v < self.speed_min:
+            v = 2 * self.speed_min - v
+        self.v = v
+        self.target = self.wp[self.j % len(self.wp)] + self.eps
+
+    def act(self, x: float, y: float, yaw: float) -> np.ndarray:
+        tx, ty = self.target
+        if math.hypot(tx - x, ty - y) < self.reach:
+            self._advance()
+            tx, ty = self.target
+        # a target left behind (the robot passed it without reaching 2.5 cm) would make the
+        # robot circle back: skip targets that are behind and out of reach (a choice)
+        for _ in range(len(self.wp)):
+            bearing = math.atan2(ty - y, tx - x)
+            if abs(_wrap(bearing - yaw)) < HALF_PI or math.hypot(tx - x, ty - y) > 0.3:
+                break
+            self._advance()
+            tx, ty = self.target
+        steer = _wrap(math.atan2(ty - y, tx - x) - yaw)
+        v = max(0.2, min(0.5, self.v))
+        return np.array([max(-HALF_PI, min(HALF_PI, steer)), v], np.float32)
+
+
+class CarPurePursuit:
+    """Pure pursuit for the kinematic bicycle: delta = atan(2 L sin(err) / lookahead).
+
+    Args: waypoints (N, 2) m in driving order; lookahead (m); steer_lock (rad);
+    wheelbase (m); speed_cmd in [-1, 1].
+    """
+
+    def __init__(self, waypoints, lookahead: float = 15.0, steer_lock: float = 0.366,
+                 wheelbase: float = 2.6, speed_cmd: float = 0.0):
+        self.path = resample_closed(np.asarray(waypoints, np.float64), 0.5)
+        self.tracker = _Tracker(self.path, window=40)
+        self.ahead = max(int(round(lookahead / 0.5)), 1)
+        self.lookahead = lookahead
+        self.steer_lock, self.wheelbase, self.speed_cmd = steer_lock, wheelbase, speed_cmd
+
+    def reset(self) -> None:
+        self.tracker.idx = None
+
+    def act(self, x: float, y: float, yaw: float) -> np.ndarray:
+        i = self.tracker.nearest(x, y)
+        tx, ty = self.path[(i + self.ahead) % len(self.path)]
+        err = _wrap(math.atan2(ty - y, tx - x) - yaw)
+        delta = math.atan(2 * self.wheelbase * math.sin(err) / self.lookahead)
+        return np.array([max(-1.0, min(1.0, delta / self.steer_lock)), self.speed_cmd],
+                        np.float32)
