@@ -1,0 +1,16 @@
+"""Replay buffers, importance ratios and read-time augmentation of gvfrl."""
+
+from .flip import flip_, flip_tensors_
+from .importance import ImportanceRatio, buffer_rho_bar
+from .replay import DATASET_FIELDS, OfflineReplay, TransitionReplay, check_dataset
+
+__all__ = [
+    "DATASET_FIELDS",
+    "ImportanceRatio",
+    "OfflineReplay",
+    "TransitionReplay",
+    "buffer_rho_bar",
+    "check_dataset",
+    "flip_",
+    "flip_tensors_",
+]

@@ -1,0 +1,18 @@
+"""GVF learning: target policies, proposals, feeders and the trainer."""
+
+from .feeders import OfflineFeeder, OnlineFeeder
+from .policies import FixedAction, Gaussian, LastActionGaussian, UniformBox, UniformPolicy
+from .trainer import GVFTrainConfig, GVFTrainer, NonFiniteLossError
+
+__all__ = [
+    "FixedAction",
+    "GVFTrainConfig",
+    "GVFTrainer",
+    "Gaussian",
+    "LastActionGaussian",
+    "NonFiniteLossError",
+    "OfflineFeeder",
+    "OnlineFeeder",
+    "UniformBox",
+    "UniformPolicy",
+]
