@@ -23,12 +23,15 @@ class JackalParams:
     ``omega_cmd = yaw_rate_per_steer * steer`` (rad/s), saturated at ``max_yaw_rate``; on a
     floor with yaw slip ``sigma`` the achieved yaw rate is ``(1 - sigma) * omega`` (skid
     steering on high-friction carpet loses part of the commanded turn).
-    Speed: first order towards the target speed, time constant ``speed_tau`` (s), saturated at
-    ``max_speed`` (m/s). Actuation noise: Gaussian on the achieved speed and yaw rate.
+    Speed: the base drives at ``target_speed * cos(steer)`` (a differential drive slows down to
+    turn sharply and turns on the spot at steer = +-pi/2, which lets the random-walk controller
+    reach targets close to its side), first order with time constant ``speed_tau`` (s),
+    saturated at ``max_speed`` (m/s). Actuation noise: Gaussian on the achieved speed and yaw
+    rate.
     """
 
     yaw_rate_per_steer: float = 2.0  # rad/s per rad
-    max_yaw_rate: float = 2.5  # rad/s
+    max_yaw_rate: float = 3.0  # rad/s
     speed_tau: float = 0.25  # s
     yaw_tau: float = 0.08  # s, yaw-rate response
     max_speed: float = 2.0  # m/s (the Jackal's own limit; the env clips lower)
@@ -58,7 +61,7 @@ class Jackal:
         p = self.p
         w_cmd = max(-p.max_yaw_rate, min(p.max_yaw_rate, p.yaw_rate_per_steer * steer))
         w_cmd *= 1.0 - self.yaw_slip
-        v_cmd = max(0.0, min(p.max_speed, target_speed))
+        v_cmd = max(0.0, min(p.max_speed, target_speed)) * max(math.cos(steer), 0.0)
         nv = nw = 0.0
         if rng is not None:
             nv, nw = rng.normal(0.0, p.speed_noise), rng.normal(0.0, p.yaw_noise)

@@ -171,9 +171,12 @@ def load_road_spec(path) -> RoadSpec:
         raise _err(path, "shape", f"{raw['shape']!r} not one of ['circle', 'polygon', 'spline']")
     kw = dict(raw)
     kw["lane_width"] = _number(path, "lane_width", raw["lane_width"], positive=True)
-    get_surface(raw["surface"], f"{path}: field 'surface'")
-    if raw.get("roadside"):
-        get_surface(raw["roadside"], f"{path}: field 'roadside'")
+    for fld in ("surface", "roadside"):
+        if raw.get(fld):
+            try:
+                get_surface(raw[fld])
+            except ValueError as e:
+                raise _err(path, fld, str(e).split(": ", 1)[1]) from None
     if raw["shape"] == "circle":
         kw["radius"] = _number(path, "radius", raw.get("radius"), positive=True)
         c = raw.get("center", [0.0, 0.0])

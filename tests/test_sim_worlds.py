@@ -1,0 +1,87 @@
+"""World definition files: the built-in sets and the refusal of bad files."""
+
+import textwrap
+
+import pytest
+
+from gvfrl.sim.worlds import WorldFileError, list_roads, load_road_spec, load_world
+
+GOOD = """\
+name: {name}
+world: jackal
+split: train
+shape: polygon
+control_points: [[0, 0], [3, 0], [3, 2], [0, 2]]
+lane_width: 0.76
+surface: carpet_a
+"""
+
+
+def write(tmp_path, text, name="road"):
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_builtin_sets_as_specified():
+    train, test = list_roads("jackal", "train"), list_roads("jackal", "test")
+    assert len(train) == 6 and "figure8" in train and "rectangle" in train and "circle" in train
+    assert sorted(test) == sorted(["rectangle_round", "oval", "complex", "rectangle_round-D",
+                                   "oval-D", "complex-D"])
+    tt = list_roads("torcs", "test")
+    assert {"a-speedway", "alpine-2", "dirt-4", "evo-2-r", "spring", "wheel-2"} == set(tt)
+    assert len(list_roads("torcs", "train")) >= 8
+    for n in tt + list_roads("torcs", "train"):
+        s = load_road_spec(f"envs/torcs/{n}.yaml")
+        assert 10 <= s.lane_width <= 15
+    for n in test:
+        assert load_road_spec(f"envs/jackal/{n}.yaml").surface == "carpet_b"
+        assert load_road_spec(f"envs/jackal/{n}.yaml").damaged == n.endswith("-D")
+    for n in train:
+        assert load_road_spec(f"envs/jackal/{n}.yaml").surface == "carpet_a"
+
+
+@pytest.mark.parametrize("name", ["g-track-1", "spring", "a-speedway"])
+def test_torcs_tracks_car_scale(name):
+    road = load_world("torcs", name).road
+    assert 1000 <= road.length <= 4000
+
+
+def test_good_file_loads(tmp_path):
+    spec = load_road_spec(write(tmp_path, GOOD.format(name="road")))
+    assert spec.lane_width == 0.76 and spec.shape == "polygon"
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda t: t + "colour: red\n", "colour"),
+    (lambda t: t.replace("[[0, 0], [3, 0], [3, 2], [0, 2]]", "[[0, 0], [3, 0]]"),
+     "control_points"),
+    (lambda t: t.replace("lane_width: 0.76", "lane_width: 0"), "lane_width"),
+    (lambda t: t.replace("lane_width: 0.76", "lane_width: -1"), "lane_width"),
+    (lambda t: t.replace("surface: carpet_a", "surface: lava"), "surface"),
+    (lambda t: t.replace("split: train", "split: val"), "split"),
+    (lambda t: t.replace("name: road", "name: other"), "name"),
+    (lambda t: t + "marking:\n  glitter: 1\n", "marking.glitter"),
+    (lambda t: t.replace("[[0, 0], [3, 0], [3, 2], [0, 2]]",
+                         "[[0, 0], [2, 2], [2, 0], [0, 2]]"), "crossing"),
+    (lambda t: t + "crossing: true\n", "crossing"),
+])
+def test_bad_file_names_file_and_field(tmp_path, edit, field):
+    p = write(tmp_path, edit(GOOD.format(name="road")))
+    with pytest.raises(WorldFileError) as e:
+        load_road_spec(p)
+    assert str(p) in str(e.value) and field in str(e.value)
+
+
+def test_not_yaml(tmp_path):
+    p = write(tmp_path, "name: [unclosed\n")
+    with pytest.raises(WorldFileError, match=str(p)):
+        load_road_spec(p)
+
+
+def test_adding_a_road_is_adding_a_file(tmp_path):
+    (tmp_path / "jackal").mkdir()
+    write(tmp_path / "jackal", GOOD.format(name="mine"), name="mine")
+    assert list_roads("jackal", envs_dir=tmp_path) == ["mine"]
+    w = load_world("jackal", "mine", envs_dir=tmp_path)
+    assert w.road.half_width == pytest.approx(0.38)
