@@ -1,0 +1,39 @@
+# python -m gvfrl.process [key=value ...]   (schema: gvfrl.bags.config.ProcessConfig)
+# Reads ROS1/ROS2 bags, resamples on a 10 Hz grid, labels alpha/beta from centre waypoints and
+# writes the memory-mapped dataset of docs/conventions.md to `out` (atomically).
+defaults:
+  - process_schema
+  - bags: jackal
+  - _self_
+  - override hydra/job_logging: stdout
+
+inputs: [data/bags]            # .bag files, ROS2 bag folders, folders of them, or globs
+out: data/dataset
+overwrite: false
+roads_file: data/bags/roads.yaml   # written by `python -m gvfrl.collect`; or give roads: inline
+roads: []                      # [{pattern: "circle_*", waypoints: wp/circle.csv, crossing: false}]
+workers: 0                     # 0 = min(2, number of bags); one process per bag
+skip_bad_bags: false
+progress: true
+
+grid:
+  rate_hz: 10.0
+  max_pose_gap_s: 1.0          # longer localization gaps split segments instead of being bridged
+  camera_tolerance_s: 0.05     # no frame within this of a grid time = dropped frame (splits)
+  min_segment_steps: 2
+  max_action_age_s: 1.0
+
+image:                         # paper: 1920x1080 -> centre 960x540 -> top 60 off -> /8 -> 120x60 gray
+  width: 1920
+  height: 1080
+  crop_w: 960
+  crop_h: 540
+  top: 60
+  factor: 8
+  reduce: 0                    # libjpeg decode scale; 0 = largest exact (2 for the paper's crop)
+  fast: true
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .

@@ -1,0 +1,152 @@
+"""Road assignment and the labels alpha, beta (appendix eq. 13-14) from centre waypoints.
+
+A bag's road comes from the ``roads`` config: a list of :class:`~gvfrl.bags.config.RoadSpec`
+whose ``pattern`` globs are matched against the bag's name (first match wins), each naming a
+waypoint file (CSV ``x,y`` lines or YAML). The collector writes such a list to
+``<bags>/roads.yaml``. The waypoints are in the order the expert drove them; with
+``direction: auto`` the driving direction of a bag is the one the robot's heading agrees with
+on average (so CW and CCW bags share one waypoint file).
+
+Labels use :class:`gvfrl.sim.road.Road`: a global nearest-waypoint search, or for a road that
+crosses itself the sliding window of eq. 14 (w waypoints around the previous step's index,
+restarted with a global search at each segment's first step).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from gvfrl.sim.road import Road
+
+from .config import RoadSpec
+
+__all__ = [
+    "load_waypoints",
+    "save_waypoints",
+    "load_roads_file",
+    "save_roads_file",
+    "match_road",
+    "road_from_spec",
+    "driving_direction",
+    "label_poses",
+]
+
+
+def load_waypoints(path) -> np.ndarray:
+    """(N, 2) waypoints (m) from a CSV (``x,y`` per line, ``#`` comments, optional header) or
+    YAML (a list of [x, y] pairs, or a mapping with ``points``) file."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"waypoint file {p} does not exist")
+    if p.suffix.lower() in (".yaml", ".yml"):
+        data = yaml.safe_load(p.read_text())
+        if isinstance(data, dict):
+            data = data.get("points")
+        pts = np.asarray(data, dtype=np.float64)
+    else:
+        rows = []
+        for n, line in enumerate(p.read_text().splitlines(), 1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            parts = [v for v in line.replace(";", ",").replace("\t", ",").split(",") if v.strip()]
+            try:
+                rows.append([float(parts[0]), float(parts[1])])
+            except (ValueError, IndexError):
+                if not rows and n == 1:
+                    continue  # header line
+                raise ValueError(f"waypoint file {p}, line {n}: expected 'x,y', got {line!r}") from None
+        pts = np.asarray(rows, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
+        raise ValueError(f"waypoint file {p}: need >= 3 (x, y) points, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError(f"waypoint file {p}: non-finite values")
+    return pts
+
+
+def save_waypoints(path, points) -> None:
+    """Write (N, 2) waypoints (m) as CSV ``x,y`` lines with a header."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    lines = ["x,y"] + [f"{x:.6f},{y:.6f}" for x, y in np.asarray(points)]
+    p.write_text("\n".join(lines) + "\n")
+
+
+def load_roads_file(path) -> list[RoadSpec]:
+    """The ``roads:`` list of a YAML file as RoadSpecs, waypoint paths resolved against its folder."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"roads file {p} does not exist")
+    data = yaml.safe_load(p.read_text()) or {}
+    items = data.get("roads") if isinstance(data, dict) else data
+    if not isinstance(items, list):
+        raise ValueError(f"roads file {p}: expected a 'roads:' list")
+    out = []
+    known = set(RoadSpec.__dataclass_fields__)
+    for i, item in enumerate(items):
+        bad = set(item) - known
+        if bad:
+            raise ValueError(f"roads file {p}, roads[{i}]: unknown keys {sorted(bad)}")
+        spec = RoadSpec(**item)
+        if not spec.waypoints:
+            raise ValueError(f"roads file {p}, roads[{i}]: 'waypoints' is required")
+        wp = Path(spec.waypoints)
+        if not wp.is_absolute():
+            spec.waypoints = str(p.parent / wp)
+        out.append(spec)
+    return out
+
+
+def save_roads_file(path, specs: list[RoadSpec]) -> None:
+    """Write RoadSpecs as a ``roads:`` YAML list (paths as given)."""
+    items = [{k: getattr(s, k) for k in RoadSpec.__dataclass_fields__} for s in specs]
+    Path(path).write_text(yaml.safe_dump({"roads": items}, sort_keys=False))
+
+
+def match_road(name: str, specs: list[RoadSpec]) -> RoadSpec:
+    """The first spec whose glob matches the bag name; KeyError if none."""
+    for s in specs:
+        if fnmatch.fnmatch(name, s.pattern):
+            return s
+    raise KeyError(f"no road pattern matches bag {name!r} (patterns: {[s.pattern for s in specs]})")
+
+
+def road_from_spec(spec: RoadSpec) -> Road:
+    """The :class:`Road` of a spec in waypoint-file order."""
+    pts = load_waypoints(spec.waypoints)
+    return Road(pts, half_width=spec.half_width, name=spec.name or Path(spec.waypoints).stem, crossing=spec.crossing)
+
+
+def driving_direction(road: Road, x, y, yaw) -> str:
+    """``forward`` if the robot's heading agrees with the waypoint order on average, else ``reverse``."""
+    q = road.query(np.stack([x, y], 1), yaw)
+    return "forward" if float(np.mean(np.cos(q.road_heading - np.asarray(yaw)))) >= 0 else "reverse"
+
+
+def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
+    """alpha, beta (eq. 13) and the nearest waypoint index at each pose.
+
+    ``road`` must already be in the driving direction. For ``road.crossing`` the search is
+    sequential with the eq. 14 window around the previous step's index, restarting with a
+    global search at each new ``segment`` value.
+    """
+    xy = np.stack([np.asarray(x, float), np.asarray(y, float)], 1)
+    yaw = np.asarray(yaw, float)
+    if not road.crossing:
+        q = road.query(xy, yaw)
+        return q.alpha.astype(np.float32), q.beta.astype(np.float32), q.index
+    alpha = np.empty(len(xy), np.float32)
+    beta = np.empty(len(xy), np.float32)
+    index = np.empty(len(xy), np.int64)
+    prev = None
+    for t in range(len(xy)):
+        if t == 0 or segment[t] != segment[t - 1]:
+            prev = None
+        q = road.query(xy[t:t + 1], yaw[t:t + 1], prev_index=prev, window=None if prev is None else window)
+        alpha[t], beta[t], index[t] = q.alpha[0], q.beta[0], q.index[0]
+        prev = int(q.index[0])
+    return alpha, beta, index

@@ -1,0 +1,229 @@
+"""Bags -> processed dataset: two passes over each bag, one worker process per bag.
+
+1. *plan* (:func:`plan_bag`): read every stream but the image data, synchronize on the grid
+   (:mod:`gvfrl.bags.sync`), label with the bag's road (:mod:`gvfrl.bags.labels`). Returns the
+   rows' low-dimensional columns and the camera frame index of every row.
+2. The main process allocates the memory-mapped TensorDict for all rows (sparse files, no
+   image in memory) inside ``<out>.tmp-<pid>``.
+3. *fill* (:func:`fill_bag`): decode exactly the planned frames of one bag and write them at
+   the bag's row offset, straight into ``pixels.memmap``.
+4. ``meta.json`` and ``summary.txt`` are written and the folder is renamed to ``<out>``: a
+   dataset folder exists only once complete.
+
+Workers are spawned (``ProcessPoolExecutor`` with the spawn context) and report progress
+through a queue for the tqdm bar. This module does not import torch (cheap workers).
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import ProcessConfig, RoadSpec
+from .errors import BagError
+from .images import decode_compressed, image_msg_to_gray
+from .labels import driving_direction, label_poses, load_roads_file, match_road, road_from_spec
+from .reader import bag_name, iter_frames, read_streams
+from .sync import NoOverlap, synchronize
+
+__all__ = ["BagPlan", "find_bags", "resolve_roads", "plan_bag", "fill_bag", "decode_frame"]
+
+
+def find_bags(inputs) -> list[Path]:
+    """Bag paths from files, ROS2 bag folders (with ``metadata.yaml``), folders of bags, globs.
+
+    Sorted, duplicates removed; FileNotFoundError names an input that matches nothing.
+    """
+    out: list[Path] = []
+    for item in inputs:
+        matches = sorted(glob.glob(str(item))) or ([item] if Path(item).exists() else [])
+        if not matches:
+            raise FileNotFoundError(f"inputs: {item!r} matches no bag file or folder")
+        for m in map(Path, matches):
+            if m.is_dir() and not (m / "metadata.yaml").exists():
+                found = sorted(m.glob("*.bag")) + sorted(d for d in m.iterdir() if (d / "metadata.yaml").exists())
+                if not found and len(matches) == 1:
+                    raise FileNotFoundError(f"inputs: folder {m} holds no .bag files or ROS2 bag folders")
+                out.extend(found)
+            elif m.suffix == ".bag" or (m / "metadata.yaml").exists():
+                out.append(m)
+            elif len(matches) == 1:
+                raise FileNotFoundError(f"inputs: {m} is neither a .bag file nor a ROS2 bag folder")
+    seen, uniq = set(), []
+    for p in out:
+        if p.resolve() not in seen:
+            seen.add(p.resolve())
+            uniq.append(p)
+    return sorted(uniq, key=lambda p: bag_name(p))
+
+
+def resolve_roads(cfg: ProcessConfig) -> list[RoadSpec]:
+    """Inline ``roads`` first, then those of ``roads_file`` (paths resolved)."""
+    specs = list(cfg.roads)
+    if cfg.roads_file:
+        specs += load_roads_file(cfg.roads_file)
+    if not specs:
+        raise ValueError("config: no roads given (set roads: [...] or roads_file: <bags>/roads.yaml)")
+    return specs
+
+
+@dataclass
+class BagPlan:
+    """The planned rows of one bag (arrays over its rows) and its summary entry."""
+
+    path: str
+    name: str
+    start_ns: int
+    road: RoadSpec
+    direction: str
+    columns: dict = field(default_factory=dict)
+    frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    summary: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+
+def decode_frame(msg, camera_type: str, cfg) -> np.ndarray:
+    """One camera message -> (rows, cols) uint8 policy image (ValueError on a bad frame)."""
+    if camera_type.endswith("CompressedImage"):
+        return decode_compressed(np.asarray(msg.data, dtype=np.uint8), cfg)
+    return image_msg_to_gray(msg, cfg)
+
+
+def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec]) -> BagPlan:
+    """Pass 1 on one bag: streams -> grid rows with labels (no image decoding but one check).
+
+    Raises:
+        BagError: unreadable bag, missing topic, wrong type, decreasing stamps, no overlap of
+            localization and camera, no matching road, a first frame of the wrong size.
+    """
+    path = Path(path)
+    name = bag_name(path)
+    try:
+        spec = match_road(name, specs)
+    except KeyError as err:
+        raise BagError(path, str(err.args[0])) from None
+    try:
+        road = road_from_spec(spec)
+    except (OSError, ValueError) as err:
+        raise BagError(path, f"road {spec.pattern!r}: {err}") from None
+    s = read_streams(path, cfg.bags)
+    try:
+        sync = synchronize(s.camera_t, s.pose, s.action, cfg.grid)
+    except NoOverlap as err:
+        raise BagError(path, str(err), topic=f"{cfg.bags.pose.topic} / {cfg.bags.camera.topic}",
+                       time=float(max(s.pose[0, 0], s.camera_t[0]))) from None
+    if len(sync) == 0:
+        raise BagError(path, f"no synchronized rows (grid steps {sync.grid_steps}, pose gaps {sync.gaps}, "
+                       f"dropped frames {sync.dropped_frames}, stale actions {sync.stale_action_steps})")
+    # the first used frame must decode to the configured size (fails early, names the time)
+    for _, t, msg in iter_frames(path, cfg.bags, sync.frame[:1]):
+        try:
+            decode_frame(msg, s.camera_type, cfg.image)
+        except ValueError as err:
+            raise BagError(path, f"camera frame: {err}", topic=cfg.bags.camera.topic, time=t) from None
+    direction = spec.direction
+    if direction == "auto":
+        direction = driving_direction(road, sync.x, sync.y, sync.yaw)
+    if direction == "reverse":
+        road = road.reversed()
+    alpha, beta, _ = label_poses(road, sync.x, sync.y, sync.yaw, sync.segment, window=spec.window)
+    n = len(sync)
+    columns = {
+        "alpha": alpha.astype(np.float32),
+        "beta": beta.astype(np.float32),
+        "speed": sync.speed.astype(np.float32),
+        "action": sync.action.astype(np.float32),
+        "last_action": sync.last_action.astype(np.float32),
+        "done": sync.done.astype(bool),
+        "stamp": sync.stamp.astype(np.float64),
+    }
+    pose_t = s.pose[:, 0]
+    summary = {
+        "bag": name,
+        "path": str(path),
+        "road": road.name,
+        "direction": direction,
+        "frames": int(len(s.camera_t)),
+        "rows": int(n),
+        "duration_s": round(float(s.duration_s), 3),
+        "grid_steps": int(sync.grid_steps),
+        "gaps": int(sync.gaps),
+        "dropped_frames": int(sync.dropped_frames),
+        "stale_action_steps": int(sync.stale_action_steps),
+        "segments": int(sync.segments),
+        "short_segments": int(sync.short_segments),
+        "pose_msgs": int(len(pose_t)),
+        "pose_rate_hz": round(float((len(pose_t) - 1) / max(pose_t[-1] - pose_t[0], 1e-9)), 3),
+        "action_msgs": int(len(s.action)),
+        "imu_msgs": int(len(s.imu_t)),
+        "start_ns": int(s.start_ns),
+    }
+    return BagPlan(str(path), name, s.start_ns, spec, direction, columns, sync.frame.astype(np.int64), summary)
+
+
+def fill_bag(path, cfg: ProcessConfig, frame: np.ndarray, pixels_file: str, n_total: int, offset: int,
+             progress_queue=None, report_every: int = 50) -> int:
+    """Pass 2 on one bag: decode the planned ``frame`` indices and write rows
+    ``offset .. offset + len(frame)`` of ``pixels_file`` ((n_total, 1, rows, cols) uint8).
+
+    A frame used by several rows is decoded once. Progress (rows) goes to ``progress_queue``
+    or, in a worker, to the queue given to :func:`worker_env`. Returns the rows written.
+    """
+    if progress_queue is None:
+        progress_queue = _PROGRESS_QUEUE
+    rows, cols = cfg.image.out_hw
+    pix = np.memmap(pixels_file, dtype=np.uint8, mode="r+", shape=(n_total, 1, rows, cols))
+    pos = {}
+    for r, f in enumerate(frame.tolist()):
+        pos.setdefault(f, []).append(r)
+    camera_type = "sensor_msgs/msg/" + cfg.bags.camera.msgtype.split("/")[-1]
+    done = pending = 0
+    for f, t, msg in iter_frames(path, cfg.bags, frame):
+        try:
+            img = decode_frame(msg, camera_type, cfg.image)
+        except ValueError as err:
+            raise BagError(path, f"camera frame {f}: {err}", topic=cfg.bags.camera.topic, time=t) from None
+        for r in pos[f]:
+            pix[offset + r, 0] = img
+        done += len(pos[f])
+        pending += len(pos[f])
+        if progress_queue is not None and pending >= report_every:
+            progress_queue.put(pending)
+            pending = 0
+    if progress_queue is not None and pending:
+        progress_queue.put(pending)
+    pix.flush()
+    del pix
+    if done != len(frame):
+        raise BagError(path, f"camera topic yielded {done} of {len(frame)} planned frames", topic=cfg.bags.camera.topic)
+    return done
+
+
+def summary_dict(cfg: ProcessConfig) -> dict:
+    """The config as a plain dict (for meta.json)."""
+    return asdict(cfg)
+
+
+def default_workers(cfg: ProcessConfig, n_bags: int) -> int:
+    """``cfg.workers`` or min(2, n_bags), at least 1."""
+    return max(1, cfg.workers or min(2, n_bags))
+
+
+_PROGRESS_QUEUE = None
+
+
+def worker_env(progress_queue=None) -> None:
+    """Per-worker set-up: one OpenCV thread per process (parallelism is across bags) and the
+    progress queue (inherited at spawn time) that :func:`fill_bag` reports to."""
+    import cv2
+
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = progress_queue
+    cv2.setNumThreads(1)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
