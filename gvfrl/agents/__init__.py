@@ -1,0 +1,24 @@
+"""Agents of gvfrl: networks and deployable policies."""
+from .bcq_networks import (
+    ActionBox,
+    BCQNetworks,
+    BCQPerturbation,
+    BCQTwinCritic,
+    BCQVAE,
+    JACKAL_ACTION_HIGH,
+    JACKAL_ACTION_LOW,
+    make_bcq_networks,
+)
+from .bcq_policy import BCQPolicy
+
+__all__ = [
+    "ActionBox",
+    "BCQNetworks",
+    "BCQPerturbation",
+    "BCQPolicy",
+    "BCQTwinCritic",
+    "BCQVAE",
+    "JACKAL_ACTION_HIGH",
+    "JACKAL_ACTION_LOW",
+    "make_bcq_networks",
+]
