@@ -20,6 +20,8 @@ from ..sim.worlds import World
 __all__ = ["ImageEffects", "CameraSim", "Labels"]
 
 _BANK_PAD = 32
+_MARGIN = 12  # policy-grid samples kept around the image for the camera shake
+_SHAKE_CLIP = 0.03  # rad: shake pitch/roll limit (keeps the shaken grid inside the margin)
 
 
 @dataclass(frozen=True)
@@ -88,7 +90,7 @@ class CameraSim:
         self._gray = Renderer(world.gray, world.x0, world.y1, world.res, background)
         self._color = (Renderer(world.texture, world.x0, world.y1, world.res, background)
                        if world.texture is not None else None)
-        self._policy_grid = PixelGrid.policy(camera, crop, self.supersample)
+        self._policy_grid = PixelGrid.policy(camera, crop, self.supersample, margin=_MARGIN)
         self._sensor_grid = None  # built on first use (2 M pixels)
         self.out_w, self.out_h = crop.out_size()
         self.rng = np.random.default_rng()
@@ -133,7 +135,9 @@ class CameraSim:
             self.gain = min(1.4, max(0.6, self.gain + self.rng.normal(0.0, e.brightness_drift)))
         amp = e.shake * self.world.surface.shake * abs(self.vehicle.omega)
         if amp > 0:
-            self.shake = (self.rng.normal(0.0, amp), self.rng.normal(0.0, amp))
+            c = _SHAKE_CLIP
+            self.shake = (min(c, max(-c, self.rng.normal(0.0, amp))),
+                          min(c, max(-c, self.rng.normal(0.0, amp))))
         else:
             self.shake = (0.0, 0.0)
         return lab
@@ -150,30 +154,19 @@ class CameraSim:
                       track_pos=tp, angle=ang, s=s, index=i)
 
     # -- rendering -----------------------------------------------------------------------------
-    def _shake_affine(self, to_policy: bool) -> np.ndarray | None:
-        """Image-space affine of the current shake: roll about the optical centre and a
-        vertical shift of f * pitch (px); expressed in policy-image pixels if ``to_policy``."""
+    def _shake_affine(self) -> np.ndarray | None:
+        """The current shake as an inverse image-space affine of the sensor frame (sensor
+        px): roll about the optical centre and a vertical shift of f * pitch."""
         pitch, roll = self.shake
         if pitch == 0.0 and roll == 0.0:
             return None
         cam = self.camera
         A = cv2.getRotationMatrix2D((cam.cx, cam.cy), math.degrees(roll), 1.0)
         A[1, 2] += cam.f * pitch
-        if not to_policy:
-            return A
-        u0, v0, _, _ = self.crop.region(cam)
-        k = self.crop.factor
-        # policy pixel j <-> sensor u = u0 + k j + (k - 1) / 2
-        T = np.array([[k, 0, u0 + (k - 1) / 2], [0, k, v0 + (k - 1) / 2], [0, 0, 1.0]])
-        A3 = np.vstack([A, [0, 0, 1.0]])
-        return (np.linalg.inv(T) @ A3 @ T)[:2]
+        return A
 
     def _finish(self, img: np.ndarray, to_policy: bool) -> np.ndarray:
-        A = self._shake_affine(to_policy)
-        if A is not None:
-            img = cv2.warpAffine(img, A, (img.shape[1], img.shape[0]),
-                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                 borderMode=cv2.BORDER_REPLICATE)
+        """Brightness gain and sensor noise (the shake is applied before, in the geometry)."""
         if self.gain != 1.0:
             img = cv2.convertScaleAbs(img, alpha=self.gain)
         if self.effects.noise_std > 0:
@@ -200,7 +193,9 @@ class CameraSim:
     def render_policy(self) -> np.ndarray:
         """The policy observation (h, w) uint8 gray, rendered directly at its final size."""
         x, y, yaw = self.pose
-        img = self._gray.render(self._policy_grid, x, y, yaw)
+        A = self._shake_affine()
+        xy = None if A is None else self._policy_grid.shaken(A)
+        img = self._gray.render(self._policy_grid, x, y, yaw, xy)
         if self.supersample > 1:
             img = cv2.resize(img, (self.out_w, self.out_h), interpolation=cv2.INTER_AREA)
         return self._finish(img, to_policy=True)
@@ -213,6 +208,11 @@ class CameraSim:
         x, y, yaw = self.pose
         r = self._color or self._gray
         img = r.render(self._sensor_grid, x, y, yaw)
+        A = self._shake_affine()
+        if A is not None:
+            img = cv2.warpAffine(img, A, (img.shape[1], img.shape[0]),
+                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                 borderMode=cv2.BORDER_REPLICATE)
         if img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         return self._finish(img, to_policy=False)

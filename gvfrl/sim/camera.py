@@ -117,8 +117,19 @@ class PixelGrid:
         integers) of the grid's columns and rows.
     """
 
-    def __init__(self, cam: CameraModel, us: np.ndarray, vs: np.ndarray):
-        uu, vv = np.meshgrid(np.asarray(us, np.float64), np.asarray(vs, np.float64))
+    def __init__(self, cam: CameraModel, us: np.ndarray, vs: np.ndarray, margin: int = 0):
+        us, vs = np.asarray(us, np.float64), np.asarray(vs, np.float64)
+        self.margin = int(margin)
+        if margin:
+            # extra samples around the grid (same spacing) so that a shaken grid can be
+            # resampled from it; ``xy`` is the inner part, ``xy_full`` the whole
+            du, dv = us[1] - us[0], vs[1] - vs[0]
+            k = np.arange(1, margin + 1)
+            us = np.concatenate([us[0] - du * k[::-1], us, us[-1] + du * k])
+            vs = np.concatenate([vs[0] - dv * k[::-1], vs, vs[-1] + dv * k])
+        self.u0, self.du = us[0], (us[1] - us[0])
+        self.v0, self.dv = vs[0], (vs[1] - vs[0])
+        uu, vv = np.meshgrid(us, vs)
         xd = (uu - cam.cx) / cam.f
         yd = (vv - cam.cy) / cam.f
         scale = 1.0 / (1.0 + cam.k1 * (xd * xd + yd * yd))
@@ -133,9 +144,28 @@ class PixelGrid:
         X = cam.mount_x + t * rx
         Y = t * ry
         valid = hit & (np.hypot(X, Y) <= cam.max_range)
-        self.shape = uu.shape
-        self.valid = valid
-        self.xy = np.where(valid[..., None], np.stack([X, Y], -1), _FAR).astype(np.float32)
+        self.xy_full = np.where(valid[..., None], np.stack([X, Y], -1), _FAR).astype(np.float32)
+        m = self.margin
+        inner = (slice(m, uu.shape[0] - m), slice(m, uu.shape[1] - m))
+        self.xy = np.ascontiguousarray(self.xy_full[inner])
+        self.valid = valid[inner]
+        self.shape = self.xy.shape[:2]
+
+    def shaken(self, A: np.ndarray) -> np.ndarray:
+        """Ground points seen by the grid when the sensor image is warped by the inverse
+        affine ``A`` (sensor px -> sensor px, as ``cv2.warpAffine(..., WARP_INVERSE_MAP)``):
+        each sample at sensor position u sees what the unshaken camera sees at ``A u``.
+        Resampled from the grid's margin (needs ``margin`` > 0)."""
+        S = np.array([[self.du, 0, self.u0], [0, self.dv, self.v0], [0, 0, 1.0]])
+        Si = np.array([[1 / self.du, 0, -self.u0 / self.du], [0, 1 / self.dv, -self.v0 / self.dv],
+                       [0, 0, 1.0]])
+        m = self.margin
+        # inner sample (i, j) sits at full-grid index (i + m, j + m)
+        Sm = np.array([[1, 0, m], [0, 1, m], [0, 0, 1.0]])
+        As = (Si @ np.vstack([A, [0, 0, 1.0]]) @ S @ Sm)[:2]
+        h, w = self.shape
+        return cv2.warpAffine(self.xy_full, As, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE)
 
     @classmethod
     def sensor(cls, cam: CameraModel) -> "PixelGrid":
@@ -143,14 +173,15 @@ class PixelGrid:
         return cls(cam, np.arange(cam.width), np.arange(cam.height))
 
     @classmethod
-    def policy(cls, cam: CameraModel, crop: CropSpec, supersample: int = 2) -> "PixelGrid":
+    def policy(cls, cam: CameraModel, crop: CropSpec, supersample: int = 2,
+               margin: int = 0) -> "PixelGrid":
         """Sample points of the policy image: ``supersample``^2 per output pixel, spread over
         the ``factor`` x ``factor`` sensor block the output pixel averages."""
         u0, v0, w, h = crop.region(cam)
         step = crop.factor / supersample
         us = u0 + (np.arange(w // crop.factor * supersample) + 0.5) * step - 0.5
         vs = v0 + (np.arange(h // crop.factor * supersample) + 0.5) * step - 0.5
-        return cls(cam, us, vs)
+        return cls(cam, us, vs, margin)
 
 
 class Renderer:
@@ -177,8 +208,10 @@ class Renderer:
             [-s * k, -c * k, (self.y1 - y) * k - 0.5],
         ], dtype=np.float64)
 
-    def render(self, grid: PixelGrid, x: float, y: float, yaw: float) -> np.ndarray:
-        """The image the grid's pixels see from pose (x, y, yaw) (m, m, rad)."""
-        maps = cv2.transform(grid.xy, self.affine(x, y, yaw))
+    def render(self, grid: PixelGrid, x: float, y: float, yaw: float,
+               xy: np.ndarray | None = None) -> np.ndarray:
+        """The image the grid's pixels see from pose (x, y, yaw) (m, m, rad); ``xy``
+        replaces the grid's ground points (e.g. :meth:`PixelGrid.shaken`)."""
+        maps = cv2.transform(grid.xy if xy is None else xy, self.affine(x, y, yaw))
         return cv2.remap(self.texture, maps, None, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=self.background)

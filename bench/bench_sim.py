@@ -1,0 +1,102 @@
+"""Simulator speed: env steps/s with image observations (both worlds) against highway-env's
+lane-keeping-v0 with an 84x84 grayscale image observation, and full-HD frames rendered and
+JPEG-encoded per second on one core.
+
+Prints one JSON line per figure. Usage: python bench/bench_sim.py [--steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+
+
+def emit(**kw):
+    print(json.dumps(kw), flush=True)
+
+
+def steps_per_second(env, policy, n: int) -> float:
+    obs, info = env.reset(seed=0)
+    for _ in range(20):  # warm up
+        obs, r, term, trunc, info = env.step(policy(obs, info))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(policy(obs, info))
+        if term or trunc:
+            obs, info = env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def ours(world: str, n: int) -> float:
+    import gymnasium as gym
+    import gvfrl.envs  # noqa: F401
+    from gvfrl.sim.controllers import CarPurePursuit, PurePursuit
+    if world == "jackal":
+        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round")
+        ctrl = PurePursuit(env.unwrapped.road.points, speed=0.4)
+    else:
+        env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"])
+        ctrl = CarPurePursuit(env.unwrapped.sim.road.points)
+    env.reset(seed=0)
+    return steps_per_second(env, lambda o, i: ctrl.act(*i["pose"]), n)
+
+
+def highway(n: int) -> float:
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+    env = gym.make("lane-keeping-v0")
+    env.unwrapped.configure({"observation": {
+        "type": "GrayscaleObservation", "observation_shape": (84, 84), "stack_size": 1,
+        "weights": [0.2989, 0.587, 0.114], "scaling": 7}})
+    env.unwrapped.render_mode = "rgb_array"
+    env.reset(seed=0)
+    return steps_per_second(env, lambda o, i: env.action_space.sample(), n)
+
+
+def fullhd_jpeg(n: int) -> float:
+    from gvfrl.envs import JackalLaneEnv
+    from gvfrl.sim.controllers import PurePursuit
+    env = JackalLaneEnv(road="complex-D")
+    obs, info = env.reset(seed=0)
+    ctrl = PurePursuit(env.road.points, speed=0.4)
+    env.sim.render_sensor()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        env.sim.step(ctrl.act(*env.sim.pose))
+        ok, buf = cv2.imencode(".jpg", env.sim.render_sensor(), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    return n / (time.perf_counter() - t0)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--frames", type=int, default=60)
+    args = ap.parse_args()
+    try:
+        base = highway(max(args.steps // 10, 100))
+    except ImportError:
+        base = None
+    for world in ("jackal", "torcs"):
+        v = ours(world, args.steps)
+        rec = dict(name=f"env_steps_per_s_{world}", value=round(v, 1), unit="steps/s",
+                   target=5000)
+        if base:
+            rec.update(baseline=round(base, 1), baseline_name="highway-env lane-keeping-v0 "
+                       "84x84 gray", ratio=round(v / base, 2))
+        emit(**rec)
+    emit(name="fullhd_render_jpeg_per_s_per_core", value=round(fullhd_jpeg(args.frames), 1),
+         unit="frames/s", target=50)
+
+
+if __name__ == "__main__":
+    main()
