@@ -1,0 +1,144 @@
+"""OfflineReplay, flip augmentation and OfflineFeeder on a synthetic memory-mapped dataset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from gvfrl.data import OfflineReplay, check_dataset, flip_
+from gvfrl.data.synthetic import make_synthetic_dataset
+from gvfrl.gvf.feeders import OfflineFeeder
+
+N, H, W = 40, 6, 10
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return make_synthetic_dataset(N, H, W, n_bags=4, seed=0, path=tmp_path_factory.mktemp("ds") / "data")
+
+
+def test_dataset_is_memmapped_with_conventions_keys(dataset):
+    assert dataset.is_memmap()
+    assert set(dataset.keys()) == {"pixels", "alpha", "beta", "speed", "action", "last_action", "done", "bag_id", "road_id", "stamp"}
+    check_dataset(dataset)
+
+
+def test_gathered_next_state_is_row_t_plus_one(dataset):
+    replay = OfflineReplay(dataset, 100, flip=False)
+    rows = replay.transition_rows()
+    assert not dataset["done"][rows].any() and (rows < N - 1).all()
+    replay.extend(replay.virtual_index(rows), rho=torch.ones(rows.numel()))
+    batch = replay.sample(64, "uniform")
+    r = batch["vindex"] // 2
+    assert torch.equal(batch["pixels"], dataset["pixels"][r])
+    assert torch.equal(batch["action"], dataset["action"][r])
+    assert torch.equal(batch["speed"], dataset["speed"][r].unsqueeze(-1))
+    assert torch.equal(batch["next", "pixels"], dataset["pixels"][r + 1])
+    assert torch.equal(batch["next", "last_action"], dataset["last_action"][r + 1])
+    assert torch.equal(batch["next", "speed"], dataset["speed"][r + 1].unsqueeze(-1))
+    cum = torch.stack([dataset["alpha"][r + 1], dataset["beta"][r + 1]], -1)
+    assert torch.equal(batch["next", "cumulant"], cum)
+    assert not batch["next", "terminated"].any()
+    # inside a segment the next last_action is this action (dataset convention)
+    assert torch.equal(batch["next", "last_action"], batch["action"])
+
+
+def test_flip_negates_the_right_fields_and_mirrors_pixels(dataset):
+    replay = OfflineReplay(dataset, 100, flip=True)
+    rows = replay.transition_rows()[:10]
+    plain = replay.gather(replay.virtual_index(rows, False))
+    flipped = replay.gather(replay.virtual_index(rows, True))
+    assert torch.equal(flipped["pixels"], plain["pixels"].flip(-1))
+    assert torch.equal(flipped["next", "pixels"], plain["next", "pixels"].flip(-1))
+    for key in ("action", "last_action"):
+        assert torch.equal(flipped[key][:, 0], -plain[key][:, 0])
+        assert torch.equal(flipped[key][:, 1], plain[key][:, 1])
+    assert torch.equal(flipped["next", "last_action"][:, 0], -plain["next", "last_action"][:, 0])
+    assert torch.equal(flipped["next", "cumulant"], -plain["next", "cumulant"])  # alpha and beta
+    assert torch.equal(flipped["speed"], plain["speed"]) and torch.equal(flipped["next", "speed"], plain["next", "speed"])
+    # a mixed batch flips only the odd virtual indices
+    mixed = replay.gather(torch.stack([replay.virtual_index(rows[:1], False), replay.virtual_index(rows[:1], True)]).reshape(-1))
+    assert torch.equal(mixed["pixels"][0], plain["pixels"][0]) and torch.equal(mixed["pixels"][1], flipped["pixels"][0])
+
+
+def test_flip_on_dataset_layout_is_an_involution(dataset):
+    rows = dataset[:5].to_tensordict()
+    twice = flip_(flip_(rows.clone()))
+    assert (twice == rows).all()
+    once = flip_(rows.clone())
+    assert torch.equal(once["alpha"], -rows["alpha"]) and torch.equal(once["beta"], -rows["beta"])
+    assert torch.equal(once["speed"], rows["speed"]) and torch.equal(once["bag_id"], rows["bag_id"])
+
+
+def test_fifo_drops_the_oldest(dataset):
+    replay = OfflineReplay(dataset, 10, flip=False)
+    vindex = replay.virtual_index(replay.transition_rows()[:15])
+    for chunk in vindex.split(4):
+        replay.extend(chunk, rho=torch.ones(chunk.numel()))
+    assert len(replay) == 10
+    assert set(replay.stored()["vindex"].tolist()) == set(vindex[5:].tolist())
+    seen = torch.cat([replay.sample(50, "rho")["vindex"] for _ in range(10)])
+    assert set(seen.tolist()) <= set(vindex[5:].tolist())
+
+
+def test_rho_proportional_sampling_over_indices(dataset):
+    replay = OfflineReplay(dataset, 100, flip=False, generator=torch.Generator().manual_seed(0))
+    vindex = replay.virtual_index(replay.transition_rows()[:4])
+    rho = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    replay.extend(vindex, rho=rho)
+    assert replay.rho_bar == pytest.approx(2.5)
+    draws = torch.cat([replay.sample(2000, "rho", with_next=False)["vindex"] for _ in range(10)])
+    freq = torch.stack([(draws == v).double().mean() for v in vindex])
+    np.testing.assert_allclose(freq.numpy(), (rho / rho.sum()).numpy(), atol=0.01)
+
+
+def test_rejects_rows_without_successor(dataset):
+    replay = OfflineReplay(dataset, 10, flip=False)
+    last_of_bag = int(torch.nonzero(dataset["done"])[0])
+    with pytest.raises(ValueError, match=f"row {last_of_bag} has done=True"):
+        replay.extend(torch.tensor([2 * last_of_bag]), rho=torch.ones(1))
+    with pytest.raises(ValueError, match="flip=False"):
+        replay.extend(torch.tensor([1]), rho=torch.ones(1))
+    with pytest.raises(ValueError, match="no ImportanceRatio"):
+        replay.extend(torch.tensor([0]))
+
+
+def test_check_dataset_names_the_field(dataset):
+    bad = dataset[:10].to_tensordict()
+    bad["speed"] = bad["speed"].double()
+    with pytest.raises(ValueError, match="'speed' has dtype torch.float64"):
+        check_dataset(bad)
+    with pytest.raises(ValueError, match="'alpha' is missing"):
+        check_dataset(dataset[:10].to_tensordict().exclude("alpha"))
+
+
+def test_feeder_reads_bags_in_seeded_order(dataset):
+    feeder = OfflineFeeder(dataset, seed=3, flip=True, chunk_size=7, cycle=False)
+    chunks = []
+    while (c := feeder.next_chunk()) is not None:
+        chunks.append(c)
+    order = torch.cat(chunks)
+    assert torch.equal(order[1::2], order[0::2] + 1)  # each transition then its mirror
+    rows = (order[0::2] // 2).numpy()
+    bags = dataset["bag_id"].numpy()[rows]
+    expected_bags = feeder.bag_order(0)
+    assert [int(b) for b in dict.fromkeys(bags.tolist())] == expected_bags
+    assert sorted(expected_bags) == [0, 1, 2, 3]
+    for b in expected_bags:
+        r = rows[bags == b]
+        assert (np.diff(r) == 1).all()  # in time order, no gaps
+    assert not dataset["done"].numpy()[rows].any()
+    assert len(rows) == feeder.n_transitions == N - 4
+
+
+def test_feeder_state_round_trip_and_cycle(dataset):
+    a = OfflineFeeder(dataset, seed=1, chunk_size=16)
+    for _ in range(7):  # past the end of pass 0 (72 items)
+        a.next_chunk()
+    b = OfflineFeeder(dataset, seed=1, chunk_size=16)
+    b.load_state_dict(a.state_dict())
+    assert a.epoch == 1
+    for _ in range(5):
+        assert torch.equal(a.next_chunk(), b.next_chunk())

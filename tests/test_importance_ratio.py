@@ -1,0 +1,176 @@
+"""ImportanceRatio: the formula, clipping, rho-proportional sampling, train-mode safety."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from gvfrl.data import ImportanceRatio, TransitionReplay, buffer_rho_bar
+from gvfrl.gvf.policies import LastActionGaussian, UniformBox
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+class KnownLogit(nn.Module):
+    """logit = 2 * steer - 3 * speed + 0.5 * last_steer, with a dropout layer (mode-sensitive)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dropout = nn.Dropout(0.9)
+        self.bias = nn.Parameter(torch.zeros(()))
+
+    def forward(self, last_action, action):
+        x = 2.0 * action[..., :1] - 3.0 * action[..., 1:] + 0.5 * last_action[..., :1] + self.bias
+        return self.dropout(x)
+
+
+def discriminator():
+    return TensorDictModule(KnownLogit(), in_keys=["last_action", "action"], out_keys=["behavior_logit"])
+
+
+def transitions(n=50, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    action = torch.stack([(torch.rand(n, generator=g) - 0.5) * 3.0, torch.rand(n, generator=g)], -1)
+    last = action + 0.1 * torch.randn(n, 2, generator=g)
+    return TensorDict({"action": action, "last_action": last, "obs_id": torch.arange(n)}, [n])
+
+
+def reference_rho(td, std=(0.1, 0.2), g_min=1e-3, lo=0.0, hi=100.0, bias=0.0):
+    a, la = td["action"].double().numpy(), td["last_action"].double().numpy()
+    logit = 2 * a[:, 0] - 3 * a[:, 1] + 0.5 * la[:, 0] + bias
+    g = np.clip(1 / (1 + np.exp(-logit)), g_min, 1 - g_min)
+    s = np.asarray(std)
+    tau = np.prod(np.exp(-0.5 * ((a - la) / s) ** 2) / (s * np.sqrt(2 * np.pi)), axis=1)
+    eta = 1.0 / (math.pi * 1.0)
+    return np.clip(tau * (1 - g) / (g * eta), lo, hi)
+
+
+def make_ir(disc, **kw):
+    return ImportanceRatio(disc, LastActionGaussian((0.1, 0.2)), UniformBox.jackal(), **kw)
+
+
+def test_rho_matches_formula_and_clipping():
+    disc = discriminator()
+    td = transitions()
+    rho = make_ir(disc, rho_range=(0.0, 1e6)).compute_rho(td)
+    np.testing.assert_allclose(rho.numpy(), reference_rho(td, hi=1e6), rtol=2e-4)
+    rho = make_ir(disc, rho_range=(0.05, 3.0), g_min=0.2).compute_rho(td)
+    ref = reference_rho(td, g_min=0.2, lo=0.05, hi=3.0)
+    np.testing.assert_allclose(rho.numpy(), ref, rtol=2e-4)
+    assert rho.min() >= 0.05 and rho.max() <= 3.0 and (ref == 3.0).any()
+
+
+def test_outside_proposal_support_raises():
+    td = transitions()
+    td["action"][3, 1] = 2.0  # speed 2 m/s: eta = 0
+    with pytest.raises(ValueError, match="outside the support"):
+        make_ir(discriminator()).compute_rho(td)
+
+
+@pytest.mark.parametrize("was_training", [True, False])
+def test_train_mode_unchanged_and_not_a_submodule(was_training):
+    disc = discriminator()
+    disc.train(was_training)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), sampler=PrioritizedSampler(100, 1.0, 0.0), priority_key="rho")
+    ir = make_ir(disc).attach(rb)  # append_transform(ir, invert=True) calls .eval() on the transform
+    assert disc.training is was_training
+    assert not ir.training
+    assert all(p is not disc.module.bias for p in ir.parameters())
+    td = transitions()
+    rb.extend(td)
+    assert disc.training is was_training
+    # evaluated in eval mode (dropout off): the stored rho is deterministic and exact
+    np.testing.assert_allclose(rb.storage[: len(td)]["rho"].numpy(), reference_rho(td), rtol=2e-4)
+
+
+def test_stored_rho_is_write_time_value_and_rho_bar():
+    disc = discriminator()
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(30), sampler=PrioritizedSampler(30, 1.0, 0.0), priority_key="rho", batch_size=8)
+    ir = make_ir(disc).attach(rb)
+    td = transitions(20)
+    rb.extend(td)
+    with torch.no_grad():
+        disc.module.bias.fill_(5.0)  # a newer discriminator does not change stored rho
+    sample = rb.sample()
+    expected = reference_rho(td)[sample["obs_id"].numpy()]
+    np.testing.assert_allclose(sample["rho"].numpy(), expected, rtol=2e-4)
+    assert ir.rho_bar == pytest.approx(reference_rho(td).mean(), rel=1e-5)
+    # FIFO: 20 more push out the oldest 10 of the first batch; rho_bar follows the content
+    td2 = transitions(20, seed=1)
+    rb.extend(td2)
+    content = np.concatenate([reference_rho(td)[10:], reference_rho(td2, bias=5.0)])
+    assert len(rb) == 30
+    assert buffer_rho_bar(rb) == pytest.approx(content.mean(), rel=1e-4)
+    assert ir.rho_bar == pytest.approx(content.mean(), rel=1e-4)
+
+
+def test_sampling_frequency_proportional_to_rho():
+    """Chi-square goodness of fit of PrioritizedSampler(alpha=1, beta=0) draws to rho / sum rho."""
+    rho = torch.tensor([0.05, 0.2, 0.5, 1.0, 1.0, 2.0, 3.0, 5.0, 8.0, 0.3])
+    n = rho.numel()
+    replay = TransitionReplay(n, generator=torch.Generator().manual_seed(0))
+    replay.extend(TensorDict({"item": torch.arange(n), "rho": rho}, [n]))
+    draws = torch.cat([replay.sample(5000, "rho", with_next=False)["item"] for _ in range(40)])
+    counts = torch.bincount(draws, minlength=n).double().numpy()
+    expected = (rho / rho.sum()).double().numpy() * draws.numel()
+    chi2 = ((counts - expected) ** 2 / expected).sum()
+    assert chi2 < stats.chi2.ppf(0.999, n - 1)
+    # the weights are 1 (beta = 0) and rho comes back with the sample
+    batch = replay.sample(64, "rho", with_next=False)
+    torch.testing.assert_close(batch["rho"], rho[batch["item"]])
+    # uniform mode ignores rho
+    draws = torch.cat([replay.sample(5000, "uniform", with_next=False)["item"] for _ in range(20)])
+    counts = torch.bincount(draws, minlength=n).double().numpy()
+    exp_u = np.full(n, draws.numel() / n)
+    assert ((counts - exp_u) ** 2 / exp_u).sum() < stats.chi2.ppf(0.999, n - 1)
+
+
+def test_refresh_recomputes_rho_and_priorities():
+    disc = discriminator()
+    ir = make_ir(disc)
+    replay = TransitionReplay(40, importance=ir, generator=torch.Generator().manual_seed(0))
+    td = transitions(40)
+    replay.extend(td)
+    with torch.no_grad():
+        disc.module.bias.fill_(-1.0)
+    replay.refresh_rho()
+    a, la = td["action"].double().numpy(), td["last_action"].double().numpy()
+    logit = 2 * a[:, 0] - 3 * a[:, 1] + 0.5 * la[:, 0] - 1.0
+    g = np.clip(1 / (1 + np.exp(-logit)), 1e-3, 1 - 1e-3)
+    s = np.array([0.1, 0.2])
+    tau = np.prod(np.exp(-0.5 * ((a - la) / s) ** 2) / (s * np.sqrt(2 * np.pi)), axis=1)
+    ref = np.clip(tau * (1 - g) / (g / math.pi), 0, 100)
+    np.testing.assert_allclose(replay.buffer.storage[:40]["rho"].numpy(), ref, rtol=2e-4)
+    assert replay.rho_bar == pytest.approx(ref.mean(), rel=1e-4)
+    # the sum tree follows: sampled frequencies match the refreshed rho
+    draws = torch.cat([replay.sample(5000, "rho", with_next=False)["obs_id"] for _ in range(20)])
+    counts = torch.bincount(draws, minlength=40).double().numpy()
+    expected = ref / ref.sum() * draws.numel()
+    keep = expected >= 5  # pool the rare items into one bin
+    if (~keep).any():
+        counts = np.append(counts[keep], counts[~keep].sum())
+        expected = np.append(expected[keep], expected[~keep].sum())
+    assert ((counts - expected) ** 2 / expected).sum() < stats.chi2.ppf(0.999, len(counts) - 1)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="g_min"):
+        make_ir(discriminator(), g_min=0.6)
+    with pytest.raises(ValueError, match="rho_range"):
+        make_ir(discriminator(), rho_range=(1.0, 0.5))
+    with pytest.raises(TypeError, match="log_prob"):
+        ImportanceRatio(discriminator(), object(), UniformBox.jackal())
