@@ -14,5 +14,5 @@ control_points:
 lane_width: 15
 surface: asphalt_dark
 roadside: concrete
-marking: {line_width: 0.3, brightness: 220, curbs: true}
+marking: {line_width: 0.5, brightness: 220, curbs: true}
 description: 'Test: a near-oval speedway; dark asphalt, concrete walls, kerbs: looks unlike training.'

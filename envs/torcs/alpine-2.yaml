@@ -24,5 +24,5 @@ control_points:
 lane_width: 10
 surface: asphalt
 roadside: snow
-marking: {line_width: 0.3, brightness: 250}
+marking: {line_width: 0.5, brightness: 250}
 description: 'Test: narrow twisty mountain road between snow: looks unlike training.'

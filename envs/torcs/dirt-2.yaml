@@ -18,5 +18,5 @@ control_points:
 lane_width: 10
 surface: dirt
 roadside: grass
-marking: {line_width: 0.3, brightness: 170}
+marking: {line_width: 0.5, brightness: 215}
 description: 'Training: dirt road, low grip.'

@@ -18,5 +18,5 @@ control_points:
 lane_width: 13
 surface: asphalt
 roadside: sand
-marking: {line_width: 0.3, brightness: 220}
+marking: {line_width: 0.5, brightness: 220}
 description: 'Training: fast sweeping bends, sand roadside.'

@@ -19,5 +19,5 @@ control_points:
 lane_width: 14
 surface: asphalt
 roadside: grass
-marking: {line_width: 0.3, brightness: 220}
+marking: {line_width: 0.5, brightness: 220}
 description: 'Training: wide fast track.'

@@ -18,5 +18,5 @@ control_points:
 lane_width: 11
 surface: asphalt
 roadside: grass
-marking: {line_width: 0.3, brightness: 220}
+marking: {line_width: 0.5, brightness: 220}
 description: 'Training: mixed medium and tight bends.'

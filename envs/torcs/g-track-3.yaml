@@ -20,5 +20,5 @@ control_points:
 lane_width: 12
 surface: asphalt
 roadside: grass
-marking: {line_width: 0.3, brightness: 220}
+marking: {line_width: 0.5, brightness: 220}
 description: 'Training: many bends of varying curvature.'

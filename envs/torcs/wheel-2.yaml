@@ -20,5 +20,5 @@ control_points:
 lane_width: 12
 surface: concrete
 roadside: gravel
-marking: {line_width: 0.3, brightness: 220, dashed_center: true, curbs: true}
+marking: {line_width: 0.5, brightness: 220, dashed_center: true, curbs: true}
 description: 'Test: concrete surface, gravel roadside, centre line: looks unlike training.'
