@@ -1,0 +1,161 @@
+"""GVFTrainer: kill + resume equals an uninterrupted run, NaN handling, CSV logs, online feeder."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from gvfrl.data import ImportanceRatio, TransitionReplay
+from gvfrl.data.synthetic import make_synthetic_dataset
+from gvfrl.gvf import GVFTrainConfig, GVFTrainer, NonFiniteLossError, OnlineFeeder
+from gvfrl.gvf.policies import LastActionGaussian, UniformBox
+from gvfrl.modules import make_behavior_discriminator, make_gvf_predictor
+
+H, W = 12, 24
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def config(**kw):
+    base = dict(
+        capacity=96, warmup=48, batch_size=16, total_updates=40, light=True, image_hw=(H, W),
+        push_chunk=8, push_per_update=2, log_every=5, checkpoint_every=15, seed=7, lr_gvf=1e-3, lr_behavior=1e-3,
+    )
+    base.update(kw)
+    return GVFTrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return make_synthetic_dataset(40, H, W, n_bags=3, seed=1, path=tmp_path_factory.mktemp("ds") / "data")
+
+
+def params(trainer):
+    return torch.cat([p.detach().flatten() for p in trainer.gvf_loss.parameters()] + [p.detach().flatten() for p in trainer.behavior_loss.parameters()])
+
+
+def test_resume_equals_uninterrupted(dataset, tmp_path):
+    cfg = config()
+    full = GVFTrainer.offline(cfg, dataset, out_dir=tmp_path / "full")
+    trace_full = full.train()
+    assert len(trace_full) == 40
+    assert full.replay.capacity == len(full.replay)  # the FIFO wrapped around
+    assert full.feeder.epoch >= 1  # the data were cycled
+
+    killed = GVFTrainer.offline(cfg, dataset, out_dir=tmp_path / "run")
+    step = killed.train_step
+
+    def step_then_die():
+        record = step()
+        if killed.step == 22:  # killed after step 22: the checkpoint of step 15 survives
+            raise KeyboardInterrupt
+        return record
+
+    killed.train_step = step_then_die
+    with pytest.raises(KeyboardInterrupt):
+        killed.train()
+    trace_a = killed.history
+    assert len(trace_a) == 22
+    del killed
+    torch.manual_seed(12345)  # a fresh process would start from other RNG states
+    resumed = GVFTrainer.offline(cfg, dataset, out_dir=tmp_path / "run")
+    assert resumed.resume()
+    assert resumed.step == 15
+    trace_b = resumed.train()
+    assert trace_a[:15] + trace_b == trace_full  # exact float equality
+    assert torch.equal(params(resumed), params(full))
+    assert torch.equal(resumed.replay.stored()["vindex"], full.replay.stored()["vindex"])
+    # CSV rows written by the killed run after its checkpoint were dropped: no duplicates
+    with open(tmp_path / "run" / "gvf" / "scalars" / "loss_gvf.csv") as f:
+        steps = [int(r[0]) for r in csv.reader(f)]
+    assert steps == list(range(5, 41, 5))
+    with open(tmp_path / "full" / "gvf" / "scalars" / "loss_gvf.csv") as f:
+        full_rows = list(csv.reader(f))
+    with open(tmp_path / "run" / "gvf" / "scalars" / "loss_gvf.csv") as f:
+        assert list(csv.reader(f)) == full_rows
+
+
+def test_logs_the_paper_curves(dataset, tmp_path):
+    trainer = GVFTrainer.offline(config(total_updates=10), dataset, out_dir=tmp_path)
+    trainer.train()
+    names = {p.stem for p in (tmp_path / "gvf" / "scalars").glob("*.csv")}
+    gvfs = [f"td_error_{c}@{g:g}" for c in ("alpha", "beta") for g in (0.0, 0.5, 0.9, 0.95)]
+    assert names == {*gvfs, "loss_gvf", "loss_behavior", "behavior_accuracy", "rho_bar", "buffer_size"}
+    with open(tmp_path / "gvf" / "scalars" / "buffer_size.csv") as f:
+        sizes = [float(r[1]) for r in csv.reader(f)]
+    assert len(sizes) == 2 and sizes[-1] == len(trainer.replay)
+    with open(tmp_path / "gvf" / "scalars" / "rho_bar.csv") as f:
+        last_rho_bar = float(list(csv.reader(f))[-1][1])
+    assert last_rho_bar == pytest.approx(trainer.replay.rho_bar, rel=1e-6)
+
+
+def test_nonfinite_loss_saves_checkpoint_and_names_term(tmp_path):
+    ds = make_synthetic_dataset(40, H, W, n_bags=3, seed=1).to_tensordict()
+    ds["alpha"][:] = float("nan")
+    ds = ds.memmap(tmp_path / "data")
+    trainer = GVFTrainer.offline(config(), ds, out_dir=tmp_path / "out")
+    with pytest.raises(NonFiniteLossError, match=r"'loss_gvf' is nan at step 0"):
+        trainer.train()
+    assert (tmp_path / "out" / "nonfinite_step0.pt").exists()
+
+
+def test_refresh_rho_option(dataset, tmp_path):
+    trainer = GVFTrainer.offline(config(total_updates=12, refresh_every=5), dataset)
+    trainer.train()
+    trainer.replay.refresh_rho()
+    stored = trainer.replay.stored()
+    expected = trainer.replay.importance.compute_rho(trainer.replay.gather(stored["vindex"], with_next=False))
+    torch.testing.assert_close(stored["rho"], expected)
+
+
+def test_online_feeder_with_transition_replay():
+    """An online source (a generator of transition batches, like a collector) drives the trainer."""
+    cfg = config(warmup=32, capacity=64, total_updates=6, push_per_update=4)
+    torch.manual_seed(0)
+    pred = make_gvf_predictor(H, W, 8, light=True)
+    disc = make_behavior_discriminator(H, W, light=True)
+    ir = ImportanceRatio(disc, LastActionGaussian(cfg.tau_std), UniformBox.jackal())
+    replay = TransitionReplay(cfg.capacity, importance=ir)
+
+    def source():
+        g = torch.Generator().manual_seed(0)
+        while True:
+            n = 8
+
+            def obs():
+                return {"pixels": torch.randint(0, 256, (n, 1, H, W), dtype=torch.uint8, generator=g),
+                        "speed": torch.rand(n, 1, generator=g), "last_action": torch.rand(n, 2, generator=g) * 0.5}
+
+            yield TensorDict(
+                {**obs(), "action": torch.rand(n, 2, generator=g) * 0.5,
+                 "next": {**obs(), "cumulant": torch.rand(n, 2, generator=g),
+                          "terminated": torch.zeros(n, 1, dtype=torch.bool), "done": torch.zeros(n, 1, dtype=torch.bool)}},
+                [n],
+            )
+
+    trainer = GVFTrainer(cfg, replay=replay, feeder=OnlineFeeder(source), predictor=pred, discriminator=disc)
+    trace = trainer.train()
+    assert len(trace) == 6
+    assert trainer.pushed == 56 == len(replay)  # warmup 32 + 5 steps x 4 = 52, in whole chunks of 8
+    stored = replay.buffer.storage[: len(replay)]
+    assert (stored["rho"] > 0).all() and trainer.feeder.n_chunks == trainer.pushed // 8
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="warmup"):
+        GVFTrainConfig(warmup=10, capacity=5)
+    with pytest.raises(ValueError, match="correction"):
+        GVFTrainConfig(correction="is")
+    assert dataclasses.asdict(GVFTrainConfig())["gammas"] == (0.0, 0.5, 0.9, 0.95)
+    paper = GVFTrainConfig()
+    assert (paper.capacity, paper.warmup, paper.batch_size, paper.lr_gvf) == (500_000, 100_000, 128, 1e-4)
