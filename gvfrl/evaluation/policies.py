@@ -1,0 +1,317 @@
+"""Driving policies for closed-loop evaluation: one protocol, adapters, and a registry.
+
+A :class:`DrivingPolicy` is reset with the environment at the start of a run and asked for an
+action ``[steer (rad), target speed (m/s)]`` from each observation and info dict. Adapters:
+
+* :class:`PurePursuitPolicy`: :class:`gvfrl.sim.controllers.PurePursuit` on the (optionally
+  noisy) pose from ``info["pose"]``: an oracle reference with access to localization.
+* :class:`MPCPolicy`: the MPC baseline of ``gvfrl.control.mpc`` on the true pose plus the
+  AMCL-like error of :class:`LocalizationNoise` (the paper's MPC used LIDAR localization).
+* :class:`TensorDictPolicy`: any TorchRL actor (a TensorDictModule reading ``pixels``,
+  ``speed``, ``last_action`` with batch size 1 and writing ``action``), e.g. a GVF-BCQ or
+  E2E-BCQ actor; it sees only the observation, never the pose.
+
+:func:`make_policy` builds one from ``cfg.policy`` keyed by ``cfg.policy.name``; new kinds are
+added with :func:`register_policy`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from typing import Any, Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = [
+    "DrivingPolicy",
+    "LocalizationNoise",
+    "PurePursuitPolicy",
+    "MPCPolicy",
+    "TensorDictPolicy",
+    "POLICY_REGISTRY",
+    "register_policy",
+    "make_policy",
+]
+
+
+@runtime_checkable
+class DrivingPolicy(Protocol):
+    """What the evaluation runner drives with."""
+
+    def reset(self, env) -> None:
+        """Prepare for a new run on ``env`` (called after ``env.reset``)."""
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        """Action ``[steer rad, target speed m/s]`` (float32, shape (2,)) for this step."""
+
+
+class LocalizationNoise:
+    """AMCL-like pose error: a slowly varying bias plus white jitter, per axis (x, y, yaw).
+
+    The bias is a first-order Gauss-Markov process, ``b_{k+1} = phi b_k + sqrt(1 - phi^2)
+    sigma w_k`` with ``phi = exp(-dt / tau)`` and w_k ~ N(0, 1), started from its stationary
+    law N(0, sigma^2); the jitter is N(0, jitter^2) drawn anew each step. Stationary error
+    standard deviation: sqrt(sigma^2 + jitter^2). Lengths m, angles rad, dt and tau s.
+
+    Args:
+        bias_std, bias_tau_s, jitter_std: position error parameters (m, s, m).
+        yaw_bias_std, yaw_jitter_std: heading error parameters (rad); the yaw bias shares tau.
+        dt: control period (s).
+        seed: seed of the error's own random stream (independent of the simulator's).
+        enabled: False returns the true pose.
+    """
+
+    def __init__(self, bias_std: float = 0.04, bias_tau_s: float = 5.0, jitter_std: float = 0.02,
+                 yaw_bias_std: float = 0.03, yaw_jitter_std: float = 0.01, dt: float = 0.1,
+                 seed: int = 0, enabled: bool = True):
+        for name, v in (("bias_std", bias_std), ("jitter_std", jitter_std),
+                        ("yaw_bias_std", yaw_bias_std), ("yaw_jitter_std", yaw_jitter_std)):
+            if v < 0:
+                raise ValueError(f"LocalizationNoise: {name} must be >= 0, got {v}")
+        if bias_tau_s <= 0 or dt <= 0:
+            raise ValueError(f"LocalizationNoise: bias_tau_s and dt must be > 0, got "
+                             f"{bias_tau_s}, {dt}")
+        self.sigma = np.array([bias_std, bias_std, yaw_bias_std], np.float64)
+        self.jitter = np.array([jitter_std, jitter_std, yaw_jitter_std], np.float64)
+        self.phi = math.exp(-dt / bias_tau_s)
+        self.seed = int(seed)
+        self.enabled = bool(enabled)
+        self.reset()
+
+    @classmethod
+    def from_config(cls, cfg, dt: float, seed: int) -> "LocalizationNoise":
+        """Build from a :class:`~gvfrl.evaluation.config.LocalizationNoiseConfig`."""
+        return cls(cfg.bias_std, cfg.bias_tau_s, cfg.jitter_std, cfg.yaw_bias_std,
+                   cfg.yaw_jitter_std, dt=dt, seed=seed, enabled=cfg.enabled)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restart the error process (same seed: the same error sequence)."""
+        if seed is not None:
+            self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.bias = self.sigma * self.rng.standard_normal(3)
+
+    def __call__(self, pose) -> np.ndarray:
+        """The measured pose (x m, y m, yaw rad) for the true ``pose``; advances the bias."""
+        pose = np.asarray(pose, np.float64).reshape(3)
+        if not self.enabled:
+            return pose.copy()
+        est = pose + self.bias + self.jitter * self.rng.standard_normal(3)
+        est[2] = (est[2] + math.pi) % (2 * math.pi) - math.pi
+        self.bias = (self.phi * self.bias
+                     + math.sqrt(1.0 - self.phi ** 2) * self.sigma * self.rng.standard_normal(3))
+        return est
+
+
+class PurePursuitPolicy:
+    """Pure pursuit along ``env.road`` (the centre waypoints in the driving direction).
+
+    Args:
+        lookahead: m; speed: commanded m/s (None = ``env.max_speed``).
+        noise: optional :class:`LocalizationNoise` applied to ``info["pose"]``.
+    """
+
+    def __init__(self, lookahead: float = 0.35, speed: float | None = None,
+                 noise: LocalizationNoise | None = None):
+        if lookahead <= 0:
+            raise ValueError(f"PurePursuitPolicy: lookahead must be > 0 m, got {lookahead}")
+        self.lookahead, self.speed, self.noise = float(lookahead), speed, noise
+        self.controller = None
+
+    def reset(self, env) -> None:
+        from gvfrl.sim.controllers import PurePursuit
+        speed = float(env.max_speed if self.speed is None else self.speed)
+        self.controller = PurePursuit(env.road.points, lookahead=self.lookahead, speed=speed)
+        if self.noise is not None:
+            self.noise.reset()
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        if self.controller is None:
+            raise RuntimeError("PurePursuitPolicy.act called before reset(env)")
+        pose = info["pose"] if self.noise is None else self.noise(info["pose"])
+        return self.controller.act(float(pose[0]), float(pose[1]), float(pose[2]))
+
+
+class MPCPolicy:
+    """The MPC baseline on a localized pose: true pose plus :class:`LocalizationNoise`.
+
+    Args:
+        noise: the localization error model (None = the true pose).
+        speed: reference speed (m/s), None = ``env.max_speed``.
+        options: keyword arguments of the MPC controller (``gvfrl.control.mpc``).
+        factory: builds the controller as ``factory(waypoints, speed, **options)``; None uses
+            ``gvfrl.control.mpc`` (imported on first use).
+    """
+
+    def __init__(self, noise: LocalizationNoise | None = None, speed: float | None = None,
+                 options: dict | None = None, factory: Callable | None = None):
+        self.noise, self.speed = noise, speed
+        self.options = dict(options or {})
+        self.factory = factory
+        self.controller = None
+
+    def reset(self, env) -> None:
+        factory = self.factory if self.factory is not None else _mpc_factory()
+        speed = float(env.max_speed if self.speed is None else self.speed)
+        self.controller = factory(np.asarray(env.road.points), speed, **self.options)
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+        if self.noise is not None:
+            self.noise.reset()
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        if self.controller is None:
+            raise RuntimeError("MPCPolicy.act called before reset(env)")
+        pose = info["pose"] if self.noise is None else self.noise(info["pose"])
+        a = self.controller.act(float(pose[0]), float(pose[1]), float(pose[2]),
+                                float(info["speed"]))
+        return np.asarray(a, np.float32).reshape(2)
+
+
+def _mpc_factory() -> Callable:
+    """``gvfrl.control.mpc``'s controller constructor as ``f(waypoints, speed, **options)``."""
+    try:
+        mpc = importlib.import_module("gvfrl.control.mpc")
+    except ImportError as err:
+        raise ImportError(f"policy mpc: gvfrl.control.mpc is not available ({err})") from err
+    make = getattr(mpc, "make_mpc_controller", None)
+    if make is None:
+        raise ImportError("policy mpc: gvfrl.control.mpc has no make_mpc_controller")
+    return make
+
+
+class TensorDictPolicy:
+    """Adapter for a TorchRL actor: observation dict -> TensorDict (batch [1]) -> ``action``.
+
+    The input TensorDict holds ``pixels`` uint8 (1, 1, H, W), ``speed`` float32 (1, 1) and
+    ``last_action`` float32 (1, 2) (docs/conventions.md); the module writes ``action_key``
+    ((1, 2) or (2,)). Runs under ``torch.no_grad`` in deterministic exploration mode.
+
+    Args:
+        module: the actor (TensorDictModuleBase or any callable taking and returning a
+            TensorDict); its ``reset()`` is called at each run start if it has one.
+        device: torch device of the actor.
+        action_key: key of the action written by the module.
+        seed: torch seed set at each reset (stochastic actors such as BCQ's sampler).
+    """
+
+    KEYS = ("pixels", "speed", "last_action")
+
+    def __init__(self, module, device: str = "cpu", action_key: Any = "action", seed: int = 0):
+        self.module, self.device, self.action_key, self.seed = module, device, action_key, seed
+
+    def reset(self, env) -> None:
+        import torch
+        torch.manual_seed(self.seed)
+        if hasattr(self.module, "eval"):
+            self.module.eval()
+        if callable(getattr(self.module, "reset", None)):
+            self.module.reset()
+
+    def to_tensordict(self, obs: dict):
+        """The batch-of-one TensorDict the actor reads."""
+        import torch
+        from tensordict import TensorDict
+        missing = [k for k in self.KEYS if k not in obs]
+        if missing:
+            raise KeyError(f"TensorDictPolicy: observation lacks {missing}")
+        data = {"pixels": torch.as_tensor(np.asarray(obs["pixels"], np.uint8))[None],
+                "speed": torch.as_tensor(np.asarray(obs["speed"], np.float32)).reshape(1, 1),
+                "last_action": torch.as_tensor(np.asarray(obs["last_action"],
+                                                          np.float32)).reshape(1, 2)}
+        return TensorDict(data, batch_size=[1], device=self.device)
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        import torch
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+        td = self.to_tensordict(obs)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = self.module(td)
+        out = td if out is None else out
+        if self.action_key not in out.keys(include_nested=True):
+            raise KeyError(f"TensorDictPolicy: the actor wrote no {self.action_key!r} "
+                           f"(keys: {list(out.keys(True))})")
+        a = out.get(self.action_key).detach().to("cpu", torch.float32).numpy().reshape(-1)
+        if a.shape != (2,):
+            raise ValueError(f"TensorDictPolicy: action must hold 2 values "
+                             f"[steer, target speed], got shape {a.shape}")
+        return a
+
+
+# ----------------------------------------------------------------------------------------------
+# Registry
+# ----------------------------------------------------------------------------------------------
+POLICY_REGISTRY: dict[str, Callable[..., DrivingPolicy]] = {}
+
+
+def register_policy(name: str):
+    """Decorator: register ``builder(policy_cfg, env, seed) -> DrivingPolicy`` under ``name``."""
+    def deco(fn):
+        POLICY_REGISTRY[name] = fn
+        return fn
+    return deco
+
+
+def _dt(env) -> float:
+    return float(getattr(env, "dt", 0.1))
+
+
+@register_policy("pure_pursuit")
+def _build_pure_pursuit(pcfg, env, seed: int) -> DrivingPolicy:
+    noise = None
+    if pcfg.localization.enabled:
+        noise = LocalizationNoise.from_config(pcfg.localization, _dt(env), seed)
+    return PurePursuitPolicy(pcfg.lookahead, pcfg.speed, noise)
+
+
+@register_policy("mpc")
+def _build_mpc(pcfg, env, seed: int) -> DrivingPolicy:
+    noise = LocalizationNoise.from_config(pcfg.localization, _dt(env), seed)
+    return MPCPolicy(noise, pcfg.speed, dict(pcfg.options))
+
+
+def load_checkpoint_module(path: str, loader: str | None, env, device: str):
+    """The actor module of a checkpoint: ``loader`` ("module:function") or ``torch.load``."""
+    import os
+
+    import torch
+    if loader:
+        mod_name, _, fn_name = loader.partition(":")
+        if not fn_name:
+            raise ValueError(f"policy.loader must be 'module:function', got {loader!r}")
+        fn = getattr(importlib.import_module(mod_name), fn_name, None)
+        if fn is None:
+            raise ValueError(f"policy.loader: {mod_name} has no function {fn_name!r}")
+        return fn(path, env, device)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"policy.path: no checkpoint at {path!r}")
+    module = torch.load(path, map_location=device, weights_only=False)
+    if not callable(module):
+        raise TypeError(f"policy.path: {path!r} holds a {type(module).__name__}, not a module; "
+                        f"give policy.loader='module:function' for state dicts")
+    return module
+
+
+@register_policy("checkpoint")
+def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
+    import torch
+    torch.set_num_threads(max(int(pcfg.torch_threads), 1))
+    module = load_checkpoint_module(pcfg.path, pcfg.loader, env, pcfg.device)
+    return TensorDictPolicy(module, pcfg.device, pcfg.action_key, seed)
+
+
+def make_policy(cfg, env, seed: int = 0) -> DrivingPolicy:
+    """The policy of ``cfg.policy`` (keyed by ``cfg.policy.name``) for ``env``.
+
+    Args:
+        cfg: the evaluation config (or anything with a ``policy`` node).
+        env: the JackalLaneEnv the policy will drive.
+        seed: seed of the policy's own randomness (localization error, torch sampling).
+    """
+    pcfg = cfg.policy
+    name = pcfg.get("name") if hasattr(pcfg, "get") else getattr(pcfg, "name", None)
+    if name not in POLICY_REGISTRY:
+        raise ValueError(f"policy.name: unknown policy {name!r}; known: "
+                         f"{sorted(POLICY_REGISTRY)}")
+    return POLICY_REGISTRY[name](pcfg, env, seed)
