@@ -241,7 +241,7 @@ class LocalizationNoiseConfig:
 
     rate_hz: float = 7.0
     rate_jitter: float = 0.5
-    bias_std: float = 0.04
+    bias_std: float = 0.025
     bias_tau_s: float = 20.0
     jitter_std: float = 0.005
     yaw_bias_std: float = 0.02
@@ -265,7 +265,7 @@ class ExpertConfig:
     spacing_min: float = 0.02
     spacing_max: float = 0.08
     overlap: float = 0.1
-    noise_std: float = 0.003
+    noise_std: float = 0.001
     min_spacing: float = 0.025
 
 
@@ -284,6 +284,8 @@ class CollectConfig:
         imu_rate_hz: IMU rate (Hz, a multiple of nothing: sampled from the 10 Hz states).
         jpeg_quality: cv2 JPEG quality (0-100).
         max_speed: env's max speed (m/s).
+        random_start: start each bag at a random place/offset/heading on the road (env's
+            ``random_start``); False starts at the road's first point, centred.
         truth: also write ``<bag>.truth.npz`` (the simulator's true alpha, beta, speed per step).
         seed: master seed.
     """
@@ -304,6 +306,7 @@ class CollectConfig:
     imu_rate_hz: float = 10.0
     jpeg_quality: int = 90
     max_speed: float = 0.6
+    random_start: bool = True
     truth: bool = True
     seed: int = 0
     progress: bool = True

@@ -32,6 +32,7 @@ __all__ = [
     "match_road",
     "road_from_spec",
     "driving_direction",
+    "initial_index",
     "label_poses",
 ]
 
@@ -121,10 +122,31 @@ def road_from_spec(spec: RoadSpec) -> Road:
     return Road(pts, half_width=spec.half_width, name=spec.name or Path(spec.waypoints).stem, crossing=spec.crossing)
 
 
-def driving_direction(road: Road, x, y, yaw) -> str:
-    """``forward`` if the robot's heading agrees with the waypoint order on average, else ``reverse``."""
-    q = road.query(np.stack([x, y], 1), yaw)
-    return "forward" if float(np.mean(np.cos(q.road_heading - np.asarray(yaw)))) >= 0 else "reverse"
+def _candidates(road: Road, xy, k: int = 8):
+    """Indices (M, k) of the k nearest waypoints of each position."""
+    k = min(k, len(road))
+    return road._tree.query(xy, k=k)[1].reshape(len(xy), k)
+
+
+def driving_direction(road: Road, x, y, yaw, k: int = 8) -> str:
+    """``forward`` if the robot's heading agrees with the waypoint order on average, else ``reverse``.
+
+    Per pose, of the ``k`` nearest waypoints the one whose road heading is most nearly
+    parallel (either way) to the yaw votes with the sign of that cosine; near a figure-8's
+    crossing this picks the branch being driven rather than the other one.
+    """
+    xy = np.stack([np.asarray(x, float), np.asarray(y, float)], 1)
+    cand = _candidates(road, xy, k)
+    c = np.cos(road.heading[cand] - np.asarray(yaw, float)[:, None])
+    best = c[np.arange(len(xy)), np.abs(c).argmax(1)]
+    return "forward" if float(np.sum(best)) >= 0 else "reverse"
+
+
+def initial_index(road: Road, xy, yaw: float, k: int = 8) -> int:
+    """Eq. 14's first step for a crossing road: of the ``k`` nearest waypoints, the one whose
+    road heading best agrees with ``yaw`` (so a start on the crossing takes the right branch)."""
+    cand = _candidates(road, np.asarray(xy, float).reshape(1, 2), k)[0]
+    return int(cand[np.argmax(np.cos(road.heading[cand] - yaw))])
 
 
 def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
@@ -132,7 +154,9 @@ def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
 
     ``road`` must already be in the driving direction. For ``road.crossing`` the search is
     sequential with the eq. 14 window around the previous step's index, restarting with a
-    global search at each new ``segment`` value.
+    global search at each new ``segment`` value: the nearest waypoint among the 8 nearest whose
+    heading agrees with the yaw (:func:`initial_index`; a choice, the appendix takes the plain
+    nearest one, ambiguous when a segment starts on the crossing).
     """
     xy = np.stack([np.asarray(x, float), np.asarray(y, float)], 1)
     yaw = np.asarray(yaw, float)
@@ -145,8 +169,8 @@ def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
     prev = None
     for t in range(len(xy)):
         if t == 0 or segment[t] != segment[t - 1]:
-            prev = None
-        q = road.query(xy[t:t + 1], yaw[t:t + 1], prev_index=prev, window=None if prev is None else window)
+            prev = initial_index(road, xy[t], yaw[t])
+        q = road.query(xy[t:t + 1], yaw[t:t + 1], prev_index=prev, window=window)
         alpha[t], beta[t], index[t] = q.alpha[0], q.beta[0], q.index[0]
         prev = int(q.index[0])
     return alpha, beta, index
