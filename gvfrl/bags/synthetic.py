@@ -148,3 +148,19 @@ def write_synthetic_bag(path, fmt: str = "ros1", seconds: float = 3.0, topics: B
             elif kind == "imu" and w.has("imu"):
                 w.write_imu(ns(t_bag), ns(t), yaw_rate=0.2, accel_x=0.0)
     return SyntheticBag(Path(path), cam_t, pose_t, act_t, frames)
+
+
+def small_image_config() -> ImageConfig:
+    """A small camera (384x216, crop 192x108, top 12, x2 -> 96x48) for fast tests."""
+    return ImageConfig(width=384, height=216, crop_w=192, crop_h=108, top=12, factor=2)
+
+
+def synthetic_process_config(inputs, out, waypoints, **kw):
+    """A :class:`~gvfrl.bags.config.ProcessConfig` for synthetic bags (small images, one
+    road ``waypoints`` for every bag, one worker, no progress bar); ``kw`` overrides fields."""
+    from .config import ProcessConfig, RoadSpec
+
+    base = dict(image=small_image_config(), inputs=[str(p) for p in inputs], out=str(out),
+                roads=[RoadSpec(pattern="*", waypoints=str(waypoints))], workers=1, progress=False)
+    base.update(kw)
+    return ProcessConfig(**base)
