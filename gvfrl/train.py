@@ -1,0 +1,174 @@
+"""``python -m gvfrl.train algo=<name> env=<jackal|torcs> ...``: train one agent.
+
+Offline (Jackal, from a processed bag dataset ``dataset=<folder>``):
+  * ``algo=gvf``: the GVF predictions and the behavior discriminator (Algorithm 2);
+  * ``algo=gvf_bcq``: the same, then BCQ on the predictive representation psi;
+  * ``algo=e2e_bcq``: the end-to-end baseline, BCQ on pixels with a shared extractor.
+Online (TORCS-like, Algorithm 1): ``algo=gvf_ddpg | gvf_ddpg_myopic | gvf_ddpg_single |
+ddpg_image | ddpg_lowdim`` with ``env=torcs`` (see docs/ddpg.md).
+
+Every stage checkpoints into the run folder and ``resume=true`` (default) continues a killed
+run where it stopped; a finished stage is not redone. The deployable policy is written to
+``<run>/policy.pt`` (load it with :func:`gvfrl.agents.offline.load_policy`).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import hydra
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from .config import register_configs as _register_env_configs
+
+__all__ = ["TrainConfig", "run", "main"]
+
+OFFLINE = ("gvf", "gvf_bcq", "e2e_bcq")
+
+
+@dataclass
+class TrainConfig:
+    """Top level of ``conf/train.yaml``."""
+
+    env: Any = MISSING
+    algo: Any = MISSING
+    dataset: str = "outputs/data/demo"  # processed dataset folder (offline algos)
+    seed: int = 0
+    out_dir: Optional[str] = None  # None: Hydra's run folder
+    resume: bool = True
+    progress: bool = True
+
+
+def register_configs():
+    cs = _register_env_configs()
+    from .agents.offline_config import register_configs as reg_offline
+    reg_offline(cs)
+    if importlib.util.find_spec("gvfrl.agents.ddpg_config") is not None:
+        from .agents.ddpg_config import register_configs as reg_ddpg
+        reg_ddpg(cs)
+    cs.store(name="train_schema", node=TrainConfig)
+    return cs
+
+
+def _out_dir(cfg) -> Path:
+    if cfg.get("out_dir"):
+        return Path(cfg.out_dir)
+    from hydra.core.hydra_config import HydraConfig
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def _done(path: Path) -> bool:
+    return (path / "DONE").exists()
+
+
+def _mark_done(path: Path, info: dict) -> None:
+    (path / "DONE").write_text(json.dumps(info, indent=2))
+
+
+def train_gvf(cfg, ds, out: Path):
+    """Stage 1: GVF predictor + discriminator; returns the trainer (finished)."""
+    from .agents.offline_config import gvf_train_config
+    from .gvf.trainer import GVFTrainer
+    gcfg = gvf_train_config(cfg.algo.gvf, cfg.seed)
+    gdir = out / "gvf"
+    trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir)
+    if cfg.resume:
+        trainer.resume()
+    if not _done(gdir):
+        t0 = time.time()
+        _train_with_progress(trainer, gcfg.total_updates, "gvf", cfg.progress)
+        hist = trainer.history[-min(len(trainer.history), 100):]
+        _mark_done(gdir, {"updates": trainer.step, "seconds": time.time() - t0,
+                          "final": {k: sum(h[k] for h in hist) / max(len(hist), 1)
+                                    for k in (hist[0] if hist else {})}})
+    return trainer, gcfg
+
+
+def _train_with_progress(trainer, total: int, desc: str, progress: bool) -> None:
+    from tqdm.auto import tqdm
+    bar = tqdm(total=total, initial=trainer.step, desc=desc, disable=not progress)
+    chunk = max(trainer.config.checkpoint_every or total, 1)
+    while trainer.step < total:
+        n = min(chunk, total - trainer.step)
+        before = trainer.step
+        trainer.train(n)
+        bar.update(trainer.step - before)
+    bar.close()
+
+
+def run_offline(cfg, out: Path) -> dict:
+    from .agents.offline import (BCQTrainer, ImageTransitions, PsiTable, make_e2e_extractor,
+                                 save_policy)
+    from .agents.offline_config import bcq_train_config
+    from .data.dataset import open_dataset
+    import torch
+    ds, meta = open_dataset(cfg.dataset)
+    name = cfg.algo.name
+    summary: dict = {"algo": name, "dataset": str(cfg.dataset), "rows": int(ds.shape[0])}
+    if name in ("gvf", "gvf_bcq"):
+        gtrainer, gcfg = train_gvf(cfg, ds, out)
+        summary["gvf"] = json.loads((out / "gvf" / "DONE").read_text())
+        predictor = gtrainer.predictor
+        n_phi = len(gcfg.cumulant_names) * len(gcfg.gammas)
+        torch.save({"state_dict": predictor.state_dict(), "n_phi": n_phi, "light": gcfg.light,
+                    "gammas": list(gcfg.gammas), "image_hw": list(gcfg.image_hw)},
+                   out / "predictor.pt")
+        if name == "gvf":
+            return summary
+    bcfg = bcq_train_config(cfg.algo.bcq, cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    if name == "gvf_bcq":
+        sampler = PsiTable(ds, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)
+        trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out / "bcq")
+        spec = {"n_phi": n_phi, "light": gcfg.light, "image_hw": list(gcfg.image_hw),
+                "gammas": list(gcfg.gammas)}
+    else:
+        sampler = ImageTransitions(ds, flip=bcfg.flip, generator=gen)
+        ext = make_e2e_extractor(*ds.get("pixels").shape[-2:], light=bcfg.light)
+        trainer = BCQTrainer(bcfg, sampler, ext.module.out_features, feature_extractor=ext,
+                             out_dir=out / "bcq")
+        spec = {"image_hw": list(ds.get("pixels").shape[-2:])}
+    if cfg.resume:
+        trainer.resume()
+    t0 = time.time()
+    _train_with_progress(trainer, bcfg.total_updates, "bcq", cfg.progress)
+    save_policy(out / "policy.pt", name, trainer, predictor if name == "gvf_bcq" else None, spec)
+    summary["bcq"] = {"updates": trainer.step, "seconds": time.time() - t0}
+    return summary
+
+
+def run(cfg) -> dict:
+    """Train the configured algorithm; returns a summary (also written to the run folder)."""
+    out = _out_dir(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    name = cfg.algo.name
+    t0 = time.time()
+    if name in OFFLINE:
+        summary = run_offline(cfg, out)
+    else:
+        if importlib.util.find_spec("gvfrl.agents.ddpg") is None:
+            raise ValueError(f"algo.name {name!r}: unknown (offline: {OFFLINE})")
+        from .agents.ddpg import train as train_ddpg
+        summary = train_ddpg(cfg)
+    summary = dict(summary or {})
+    summary["wall_seconds"] = time.time() - t0
+    (out / "train_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    return summary
+
+
+register_configs()
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+def main(cfg: DictConfig) -> None:
+    summary = run(cfg)
+    print(json.dumps(summary, indent=2, default=str))
+
+
+if __name__ == "__main__":
+    main()
