@@ -4,8 +4,9 @@ defaults:
   - checkpoint_schema
   - _self_
 label: GVF-BCQ
-path: ???            # checkpoint file
+path: ???            # policy.pt of python -m gvfrl.train, or a pickled TensorDictModule
 loader: null         # "module:function" -> function(path, env, device) returns the actor
+num_samples: null    # BCQ candidate actions per step; null = the trained value
 device: cpu
 action_key: action
 torch_threads: 1

@@ -91,7 +91,10 @@ class CheckpointPolicyConfig:
 
     ``loader``: "module:function" called as ``function(path, env, device)`` and returning a
     TensorDictModule that reads ``pixels``/``speed``/``last_action`` (batch of 1) and writes
-    ``action``; None = ``torch.load(path, weights_only=False)`` of a whole pickled module.
+    ``action``; None = ``torch.load(path, weights_only=False)``: a policy file of
+    ``gvfrl.agents.offline.save_policy`` (``python -m gvfrl.train``'s ``policy.pt``) is rebuilt
+    with ``gvfrl.agents.offline.load_policy``, any other whole pickled module used as is.
+    ``num_samples``: BCQ candidate actions per step (None = the trained value).
     ``device``: torch device of the actor; ``torch_threads``: intra-op threads per worker.
     """
 
@@ -99,6 +102,7 @@ class CheckpointPolicyConfig:
     label: str = "GVF-BCQ"
     path: str = MISSING
     loader: Optional[str] = None
+    num_samples: Optional[int] = None
     device: str = "cpu"
     action_key: str = "action"
     torch_threads: int = 1

@@ -271,8 +271,16 @@ def _build_mpc(pcfg, env, seed: int) -> DrivingPolicy:
     return MPCPolicy(noise, pcfg.speed, dict(pcfg.options))
 
 
-def load_checkpoint_module(path: str, loader: str | None, env, device: str):
-    """The actor module of a checkpoint: ``loader`` ("module:function") or ``torch.load``."""
+def load_checkpoint_module(path: str, loader: str | None, env, device: str,
+                           num_samples: int | None = None):
+    """The actor module of a checkpoint.
+
+    ``loader`` ("module:function", called as ``function(path, env, device)``) when given;
+    otherwise ``torch.load(path)``: a policy file of :func:`gvfrl.agents.offline.save_policy`
+    (a dict with ``kind`` "gvf_bcq" / "e2e_bcq") is rebuilt by
+    :func:`gvfrl.agents.offline.load_policy` (``num_samples`` BCQ candidates, None = trained
+    value); any other pickled callable module is used as is.
+    """
     import os
 
     import torch
@@ -287,6 +295,10 @@ def load_checkpoint_module(path: str, loader: str | None, env, device: str):
     if not os.path.exists(path):
         raise FileNotFoundError(f"policy.path: no checkpoint at {path!r}")
     module = torch.load(path, map_location=device, weights_only=False)
+    if isinstance(module, dict) and module.get("kind") in ("gvf_bcq", "e2e_bcq"):
+        # a deployable policy written by gvfrl.agents.offline.save_policy
+        from gvfrl.agents.offline import load_policy
+        return load_policy(path, num_samples=num_samples).to(device)
     if not callable(module):
         raise TypeError(f"policy.path: {path!r} holds a {type(module).__name__}, not a module; "
                         f"give policy.loader='module:function' for state dicts")
@@ -295,9 +307,8 @@ def load_checkpoint_module(path: str, loader: str | None, env, device: str):
 
 @register_policy("checkpoint")
 def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
-    import torch
-    torch.set_num_threads(max(int(pcfg.torch_threads), 1))
-    module = load_checkpoint_module(pcfg.path, pcfg.loader, env, pcfg.device)
+    module = load_checkpoint_module(pcfg.path, pcfg.loader, env, pcfg.device,
+                                    pcfg.num_samples)
     return TensorDictPolicy(module, pcfg.device, pcfg.action_key, seed)
 
 

@@ -175,7 +175,12 @@ def run_one(cfg, spec: RunSpec, policy=None) -> RunResult:
 
 
 def _worker(cfg_container: dict, spec: RunSpec) -> RunResult:
+    """One run in a worker process (torch intra-op threads capped for learned actors)."""
     from omegaconf import OmegaConf
+    threads = cfg_container.get("policy", {}).get("torch_threads")
+    if threads:
+        import torch
+        torch.set_num_threads(max(int(threads), 1))
     return run_one(OmegaConf.create(cfg_container), spec)
 
 
