@@ -45,15 +45,20 @@ def _flip_one(key: str, value: torch.Tensor, mask: torch.Tensor | None) -> torch
     return torch.where(m, flipped, value)
 
 
-def flip_tensors_(tensors: MutableMapping[str, torch.Tensor], mask: torch.Tensor | None = None) -> MutableMapping:
+def flip_tensors_(
+    tensors: MutableMapping[str, torch.Tensor], mask: torch.Tensor | None = None, *, skip: tuple[str, ...] = ()
+) -> MutableMapping:
     """Flips the known keys of a flat ``{key: tensor}`` mapping in place (new tensors).
 
     Args:
         tensors: mapping of key to tensor with a leading batch dimension.
         mask: bool (B,) selecting the rows to flip; ``None`` flips every row.
+        skip: keys to leave alone (e.g. pixels already mirrored by the caller).
     Unknown keys are left untouched.
     """
     for key in list(tensors):
+        if key in skip:
+            continue
         if key in NEGATED_KEYS or key in STEER_KEYS or key in MIRRORED_KEYS:
             tensors[key] = _flip_one(key, tensors[key], mask)
     return tensors

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
@@ -167,6 +168,9 @@ class OfflineReplay(_ReplayBase):
         keys = ("pixels", "speed", "last_action", "action", "done", *self.cumulant_keys)
         # Plain tensors over the memory maps: indexing them skips TensorDict overhead.
         self._cols = {k: dataset.get(k).as_subclass(torch.Tensor) for k in dict.fromkeys(keys)}
+        # numpy view of the image memory map: np.take gathers rows without torch's
+        # intra-op threading (robust on a busy CPU) and mirrors them in the same buffer.
+        self._pixels_np = self._cols["pixels"].numpy()
         done = self._cols["done"].clone()
         done[-1] = True  # the last row has no successor
         self._has_next = ~done
@@ -206,7 +210,12 @@ class OfflineReplay(_ReplayBase):
         n = rows.numel()
         c = self._cols
         take = torch.cat([rows, rows + 1]) if with_next else rows
-        pixels = c["pixels"][take]
+        flipped = (vindex & 1).bool() if self.flip else torch.zeros(n, dtype=torch.bool)
+        pixels = np.take(self._pixels_np, take.numpy(), axis=0)
+        if flipped.any():
+            mirror = np.flatnonzero(np.tile(flipped.numpy(), 2 if with_next else 1))
+            pixels[mirror] = pixels[mirror, ..., ::-1]
+        pixels = torch.from_numpy(pixels)
         speed = c["speed"][take].unsqueeze(-1)
         last_action = c["last_action"][take]
         now = {"pixels": pixels[:n], "speed": speed[:n], "last_action": last_action[:n], "action": c["action"][rows]}
@@ -219,11 +228,10 @@ class OfflineReplay(_ReplayBase):
                 "last_action": last_action[n:],
                 "cumulant": torch.stack([c[k][rows1] for k in self.cumulant_keys], dim=-1),
             }
-        flipped = (vindex & 1).bool()
-        if self.flip and flipped.any():
-            flip_tensors_(now, flipped)
+        if flipped.any():  # pixels were mirrored above
+            flip_tensors_(now, flipped, skip=("pixels",))
             if nxt is not None:
-                flip_tensors_(nxt, flipped)
+                flip_tensors_(nxt, flipped, skip=("pixels",))
         now["vindex"] = vindex
         if nxt is not None:
             zeros = torch.zeros(n, 1, dtype=torch.bool)

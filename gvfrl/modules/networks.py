@@ -100,7 +100,7 @@ class ImageStateEncoder(nn.Module):
         layers: list[nn.Module] = []
         c_in, h, w = in_channels, height, width
         for c_out, k in zip(channels, kernels):
-            layers += [nn.Conv2d(c_in, c_out, k, stride=2, padding=k // 2), nn.ReLU()]
+            layers += [nn.Conv2d(c_in, c_out, k, stride=2, padding=k // 2), nn.ReLU(inplace=True)]
             c_in, h, w = c_out, _conv_out(h, k, 2), _conv_out(w, k, 2)
         self.conv = nn.Sequential(*layers)
         self.conv_out_shape = (c_in, h, w)
