@@ -82,6 +82,7 @@ class GVFTrainConfig:
         seed: global seed.
         log_every: CSV logging period in updates.
         checkpoint_every: checkpoint period in updates (0 = only at the end).
+        history_size: step records kept in memory (``GVFTrainer.history``), newest last.
     """
 
     capacity: int = 500_000
@@ -112,6 +113,7 @@ class GVFTrainConfig:
     seed: int = 0
     log_every: int = 100
     checkpoint_every: int = 10_000
+    history_size: int = 10_000
 
     def __post_init__(self) -> None:
         checks = {
@@ -126,6 +128,7 @@ class GVFTrainConfig:
             "refresh_every": self.refresh_every >= 0,
             "log_every": self.log_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 0,
+            "history_size": self.history_size >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -331,6 +334,8 @@ class GVFTrainer:
         if self.logger is not None and self.step % cfg.log_every == 0:
             self._log(record, out, bout)
         self.history.append(record)
+        if len(self.history) > 2 * max(cfg.history_size, 1):
+            del self.history[: len(self.history) - cfg.history_size]
         return record
 
     def _log(self, record: dict, out: TensorDictBase, bout: TensorDictBase) -> None:
@@ -343,21 +348,25 @@ class GVFTrainer:
         log("rho_bar", self.replay.rho_bar, self.step)
         log("buffer_size", len(self.replay), self.step)
 
-    def train(self, n_updates: int | None = None) -> list[dict[str, float]]:
-        """Runs until ``config.total_updates`` (or ``n_updates`` more steps); returns the new records.
+    def train(self, n_updates: int | None = None, *, trace: bool = True) -> list[dict[str, float]] | None:
+        """Runs until ``config.total_updates`` (or ``n_updates`` more steps).
 
         Checkpoints every ``checkpoint_every`` updates and at the end (when ``out_dir``).
+        Returns the records of this call when ``trace`` (keep it False for long runs: the
+        list grows with every step), else None.
         """
         cfg = self.config
         end = cfg.total_updates if n_updates is None else self.step + n_updates
-        start = len(self.history)
+        records: list[dict[str, float]] | None = [] if trace else None
         while self.step < end:
-            self.train_step()
+            record = self.train_step()
+            if records is not None:
+                records.append(record)
             if self.out_dir is not None and cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
                 self.save_checkpoint()
         if self.out_dir is not None and (not cfg.checkpoint_every or self.step % cfg.checkpoint_every):
             self.save_checkpoint()
-        return self.history[start:]
+        return records
 
     # --------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
