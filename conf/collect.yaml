@@ -24,15 +24,22 @@ truth: true                   # <bag>.truth.npz: the simulator's true alpha, bet
 seed: 0
 progress: true
 
-localization:                 # AMCL-like: irregular < 10 Hz, repeatable ~5 cm error
+localization:                 # AMCL-like: irregular < 10 Hz, repeatable ~5 cm error (a map-fixed field)
   rate_hz: 7.0
   rate_jitter: 0.5
-  bias_std: 0.025
-  bias_tau_s: 20.0
+  bias_std: 0.035
+  bias_scale_m: 3.0
   jitter_std: 0.005
   yaw_bias_std: 0.02
   yaw_jitter_std: 0.005
   latency_s: 0.03
+
+controller:                   # random-walk controller (eqs. 9-12); 25 cm / 5 cm avoid orbiting a target
+  target_spacing: 0.25
+  reach: 0.05
+  pos_step: 0.02
+  pos_clip: 0.3
+  speed_step: 0.02
 
 expert:                       # the expert's centre waypoints (written to <out>/waypoints/)
   offset_std: 0.015

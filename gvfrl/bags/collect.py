@@ -6,8 +6,9 @@ drives the simulated Jackal and every stream is written to a real ROS1/ROS2 bag:
 * camera: the full-HD sensor frame, JPEG-encoded (``jpeg_quality``) at ``camera_rate_hz``,
   header stamp = capture time, bag time a few ms later;
 * localization: AMCL-like, at irregular times with mean rate ``localization.rate_hz`` (< 10 Hz):
-  the true pose (interpolated between 10 Hz states) plus a slowly varying Ornstein-Uhlenbeck
-  bias (repeatable error, ~``bias_std``) and small white jitter;
+  the true pose (interpolated between 10 Hz states) plus a repeatable error (a smooth random
+  field over the map, std ``bias_std``, the same in the expert's waypoint recording) and small
+  white jitter;
 * IMU: yaw rate and forward acceleration at ``imu_rate_hz``;
 * action: [steer rad, target speed m/s] at 10 Hz, the command applied until the next one.
 
@@ -40,7 +41,7 @@ from gvfrl.sim.road import Road
 from .labels import initial_index, save_roads_file, save_waypoints
 from .writer import BagWriter, bag_path_for
 
-__all__ = ["BagJob", "plan_jobs", "AmclNoise", "collect_bag", "collect"]
+__all__ = ["BagJob", "plan_jobs", "LocalizationError", "collect_bag", "collect"]
 
 NS = 1_000_000_000
 T0_NS = 1_700_000_000 * NS  # bags start at a fixed epoch (reproducible files)
@@ -86,25 +87,47 @@ def plan_jobs(cfg: CollectConfig) -> list[BagJob]:
     return jobs
 
 
-class AmclNoise:
-    """Localization error: OU bias (std ``bias_std``, correlation time ``bias_tau_s``) plus
-    white jitter, for x, y (m) and yaw (rad). ``sample(t)`` must be called with increasing t."""
+class LocalizationError:
+    """AMCL-like error: a smooth random field over the map (repeatable: the same at the same
+    place in every bag and in the expert's recording) plus white jitter per message.
 
-    def __init__(self, cfg: LocalizationNoiseConfig, rng: np.random.Generator):
-        self.cfg, self.rng = cfg, rng
-        self.t = 0.0
-        std = np.array([cfg.bias_std, cfg.bias_std, cfg.yaw_bias_std])
-        self.std = std
-        self.bias = rng.normal(0.0, 1.0, 3) * std
+    Each of dx, dy (m) and dyaw (rad) is a sum of ``n_waves`` plane waves with random
+    directions, wavelengths around ``bias_scale_m`` and phases, scaled to std ``bias_std`` /
+    ``yaw_bias_std``. ``field_seed`` fixes the map; ``rng`` draws the jitter.
+    """
 
-    def sample(self, t: float) -> np.ndarray:
-        """Error (dx, dy, dyaw) at time t (s)."""
-        dt = max(t - self.t, 0.0)
-        self.t = t
-        a = math.exp(-dt / self.cfg.bias_tau_s) if self.cfg.bias_tau_s > 0 else 0.0
-        self.bias = a * self.bias + math.sqrt(max(1 - a * a, 0.0)) * self.std * self.rng.normal(0.0, 1.0, 3)
+    def __init__(self, cfg: LocalizationNoiseConfig, field_seed: int, rng: np.random.Generator | None = None,
+                 n_waves: int = 6):
+        g = np.random.default_rng(field_seed)
+        self.cfg = cfg
+        self.rng = rng or np.random.default_rng(field_seed + 1)
+        ang = g.uniform(0, 2 * np.pi, (3, n_waves))
+        lam = cfg.bias_scale_m * g.uniform(0.5, 1.5, (3, n_waves))
+        self.kx, self.ky = 2 * np.pi * np.cos(ang) / lam, 2 * np.pi * np.sin(ang) / lam
+        self.phase = g.uniform(0, 2 * np.pi, (3, n_waves))
+        amp = g.normal(0, 1, (3, n_waves))
+        amp /= np.sqrt(0.5 * (amp ** 2).sum(1, keepdims=True))
+        self.amp = amp * np.array([[cfg.bias_std], [cfg.bias_std], [cfg.yaw_bias_std]])
+
+    def bias(self, x, y) -> np.ndarray:
+        """The field (..., 3) = (dx m, dy m, dyaw rad) at positions x, y (m)."""
+        x, y = np.asarray(x, float)[..., None, None], np.asarray(y, float)[..., None, None]
+        return (self.amp * np.sin(self.kx * x + self.ky * y + self.phase)).sum(-1)
+
+    def localize_points(self, xy: np.ndarray) -> np.ndarray:
+        """Positions (M, 2) as localization reports them (field only, no jitter)."""
+        b = self.bias(xy[:, 0], xy[:, 1])
+        return xy + b[:, :2]
+
+    def sample(self, x: float, y: float) -> np.ndarray:
+        """Error (dx, dy, dyaw) of one localization message at the true position (x, y)."""
         j = np.array([self.cfg.jitter_std, self.cfg.jitter_std, self.cfg.yaw_jitter_std])
-        return self.bias + j * self.rng.normal(0.0, 1.0, 3)
+        return self.bias(x, y) + j * self.rng.normal(0.0, 1.0, 3)
+
+
+def _field_seed(cfg: CollectConfig) -> int:
+    """The localization map's seed (one map per world and seed)."""
+    return 4242 + 1000 * cfg.seed
 
 
 def _interp_pose(p0, p1, w: float):
@@ -127,13 +150,15 @@ def collect_bag(job: BagJob, cfg: CollectConfig, waypoints: np.ndarray, out: Pat
     env.reset(seed=job.seed)
     sim = env.sim
     wp = waypoints if job.direction == "ccw" else waypoints[::-1].copy()
-    ctl = RandomWalkController(wp, rng)
+    c = cfg.controller
+    ctl = RandomWalkController(wp, rng, target_spacing=c.target_spacing, pos_step=c.pos_step, pos_clip=c.pos_clip,
+                               speed_step=c.speed_step, reach=c.reach)
     # start the targets at the waypoint ahead on the branch being driven (a figure-8 may start
     # on its crossing, where the plain nearest waypoint can lie on the other branch)
     x0, y0, yaw0 = sim.pose
     ctl.start_index = initial_index(Road(ctl.wp, 0.38), (x0, y0), yaw0) + 1
     ctl.reset()
-    amcl = AmclNoise(cfg.localization, rng)
+    amcl = LocalizationError(cfg.localization, _field_seed(cfg), rng)
     loc = cfg.localization
     dt = 0.1
     n_steps = int(round(job.seconds / dt))
@@ -194,8 +219,9 @@ def collect_bag(job: BagJob, cfg: CollectConfig, waypoints: np.ndarray, out: Pat
                 push(t + 0.001, "imu", (t, float(sim.vehicle.omega), float((sim.speed - prev_v) / dt)))
                 counts["imu"] += 1
             prev_v = sim.speed
-            # the controller acts on the localized pose (true pose + the current AMCL bias)
-            a = ctl.act(x + amcl.bias[0], y + amcl.bias[1], yaw + amcl.bias[2])
+            # the controller acts on the localized pose (true pose + the map's localization error)
+            bx, by, byaw = amcl.bias(x, y)
+            a = ctl.act(x + bx, y + by, yaw + byaw)
             truth["steer"].append(float(a[0]))
             truth["target_speed"].append(float(a[1]))
             if k == n_steps:
@@ -207,7 +233,7 @@ def collect_bag(job: BagJob, cfg: CollectConfig, waypoints: np.ndarray, out: Pat
             p1 = sim.pose
             while next_pose_t < t + dt - 1e-12:
                 px, py, pyaw = _interp_pose(p0, p1, (next_pose_t - t) / dt)
-                e = amcl.sample(next_pose_t)
+                e = amcl.sample(px, py)
                 push(next_pose_t + loc.latency_s * (0.5 + rng.random()), "pose",
                      (next_pose_t, px + e[0], py + e[1], _wrap(pyaw + e[2])))
                 counts["poses"] += 1
@@ -254,7 +280,9 @@ def collect(cfg: CollectConfig, verbose: bool = True, truth_images: bool = False
     specs, wps = [], {}
     for i, road in enumerate(dict.fromkeys(j.road for j in jobs)):
         world = load_world(cfg.world, road)
-        wp = expert_waypoints(world.road, cfg.expert, np.random.default_rng(cfg.seed * 7919 + i))
+        field = LocalizationError(cfg.localization, _field_seed(cfg))
+        wp = expert_waypoints(world.road, cfg.expert, np.random.default_rng(cfg.seed * 7919 + i),
+                              localize=field.localize_points)
         wps[road] = wp
         save_waypoints(out / "waypoints" / f"{road}.csv", wp)
         for d in cfg.directions:

@@ -28,6 +28,7 @@ __all__ = [
     "LocalizationNoiseConfig",
     "CollectConfig",
     "ExpertConfig",
+    "ControllerConfig",
     "register_configs",
     "validate_process",
     "validate_collect",
@@ -227,13 +228,18 @@ class ProcessConfig:
 
 @dataclass
 class LocalizationNoiseConfig:
-    """AMCL-like localization: irregular rate, repeatable ~5 cm error.
+    """AMCL-like localization on a LIDAR map: irregular rate, repeatable ~5 cm error.
+
+    The error is *repeatable*: a smooth random field over the map (the map's distortion),
+    the same at the same place in every bag and in the expert's waypoint recording, plus a
+    small white jitter per message (a choice modelling the appendix's "repeatable to within
+    roughly 5 centimeters").
 
     Args:
         rate_hz: mean publication rate (Hz, < 10); intervals are uniform in
             [(1 - rate_jitter), (1 + rate_jitter)] / rate_hz.
-        bias_std: std (m) of the slowly varying position bias (Ornstein-Uhlenbeck).
-        bias_tau_s: its correlation time (s).
+        bias_std: std (m) of the position error field, per axis.
+        bias_scale_m: its spatial wavelength scale (m).
         jitter_std: white position noise (m) per message.
         yaw_bias_std, yaw_jitter_std: the same for yaw (rad).
         latency_s: mean delay between a message's header stamp and its bag time (s).
@@ -241,8 +247,8 @@ class LocalizationNoiseConfig:
 
     rate_hz: float = 7.0
     rate_jitter: float = 0.5
-    bias_std: float = 0.025
-    bias_tau_s: float = 20.0
+    bias_std: float = 0.035
+    bias_scale_m: float = 3.0
     jitter_std: float = 0.005
     yaw_bias_std: float = 0.02
     yaw_jitter_std: float = 0.005
@@ -270,6 +276,23 @@ class ExpertConfig:
 
 
 @dataclass
+class ControllerConfig:
+    """The random-walk controller's parameters (:class:`gvfrl.sim.controllers.RandomWalkController`).
+
+    The appendix's targets advance within ``reach`` = 2.5 cm; with targets 8 cm apart the
+    simulated Jackal often orbits a target it cannot reach (|beta| > 1.2 rad in 20-35 % of
+    the steps in our checks), so the collector defaults to targets 25 cm apart and a 5 cm
+    reach (a choice; about 2 % such steps).
+    """
+
+    target_spacing: float = 0.25
+    reach: float = 0.05
+    pos_step: float = 0.02
+    pos_clip: float = 0.3
+    speed_step: float = 0.02
+
+
+@dataclass
 class CollectConfig:
     """``python -m gvfrl.collect``: drive the simulated Jackal and write bags.
 
@@ -293,6 +316,7 @@ class CollectConfig:
     bags: BagTopicsConfig = field(default_factory=BagTopicsConfig)
     localization: LocalizationNoiseConfig = field(default_factory=LocalizationNoiseConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
     out: str = "data/bags"
     overwrite: bool = False
     world: str = "jackal"

@@ -30,9 +30,10 @@ def _smooth_offset(s, length: float, std: float, rng, n_waves: int = 4):
     return std * w / max(np.sqrt(0.5 * (amp ** 2).sum()), 1e-9)
 
 
-def record_expert_waypoints(road: Road, cfg: ExpertConfig, rng: np.random.Generator) -> np.ndarray:
+def record_expert_waypoints(road: Road, cfg: ExpertConfig, rng: np.random.Generator, localize=None) -> np.ndarray:
     """The raw recording (M, 2) (m) of an expert driving ``road`` once in its point order and
-    ``cfg.overlap`` of a lap further, as localization saw it."""
+    ``cfg.overlap`` of a lap further, as localization saw it: ``localize(points) -> points``
+    adds the localization's repeatable error (None: none), then ``noise_std`` jitter."""
     total = road.length * (1.0 + cfg.overlap)
     steps = rng.uniform(cfg.spacing_min, cfg.spacing_max, size=int(total / cfg.spacing_min) + 2)
     s = np.concatenate([[0.0], np.cumsum(steps)])
@@ -42,6 +43,8 @@ def record_expert_waypoints(road: Road, cfg: ExpertConfig, rng: np.random.Genera
     for i, si in enumerate(s):
         p, h = road.point_at(si)
         pts[i] = p + off[i] * np.array([-np.sin(h), np.cos(h)])
+    if localize is not None:
+        pts = localize(pts)
     return pts + rng.normal(0.0, cfg.noise_std, size=pts.shape)
 
 
@@ -86,6 +89,6 @@ def clean_waypoints(points, min_spacing: float = 0.025) -> np.ndarray:
     return out
 
 
-def expert_waypoints(road: Road, cfg: ExpertConfig, rng: np.random.Generator) -> np.ndarray:
+def expert_waypoints(road: Road, cfg: ExpertConfig, rng: np.random.Generator, localize=None) -> np.ndarray:
     """Recorded then cleaned expert centre waypoints (N, 2) (m) of ``road``, in its point order."""
-    return clean_waypoints(record_expert_waypoints(road, cfg, rng), cfg.min_spacing)
+    return clean_waypoints(record_expert_waypoints(road, cfg, rng, localize), cfg.min_spacing)

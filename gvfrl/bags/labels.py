@@ -143,10 +143,13 @@ def driving_direction(road: Road, x, y, yaw, k: int = 8) -> str:
 
 
 def initial_index(road: Road, xy, yaw: float, k: int = 8) -> int:
-    """Eq. 14's first step for a crossing road: of the ``k`` nearest waypoints, the one whose
-    road heading best agrees with ``yaw`` (so a start on the crossing takes the right branch)."""
-    cand = _candidates(road, np.asarray(xy, float).reshape(1, 2), k)[0]
-    return int(cand[np.argmax(np.cos(road.heading[cand] - yaw))])
+    """Eq. 14's first step for a crossing road: the nearest of the ``k`` nearest waypoints whose
+    road heading is within 60 degrees of ``yaw`` (so a start on the crossing takes the branch
+    being driven); the best-aligned one if none is."""
+    cand = _candidates(road, np.asarray(xy, float).reshape(1, 2), k)[0]  # nearest first
+    c = np.cos(road.heading[cand] - yaw)
+    ok = np.nonzero(c > 0.5)[0]  # heading within 60 degrees of the yaw
+    return int(cand[ok[0]] if len(ok) else cand[np.argmax(c)])
 
 
 def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
@@ -154,7 +157,7 @@ def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
 
     ``road`` must already be in the driving direction. For ``road.crossing`` the search is
     sequential with the eq. 14 window around the previous step's index, restarting with a
-    global search at each new ``segment`` value: the nearest waypoint among the 8 nearest whose
+    global search at each new ``segment`` value: the nearest waypoint of the 8 nearest whose
     heading agrees with the yaw (:func:`initial_index`; a choice, the appendix takes the plain
     nearest one, ambiguous when a segment starts on the crossing).
     """
