@@ -69,8 +69,8 @@ class _RecordingController:
     def reset(self):
         self.poses.clear()
 
-    def act(self, x, y, yaw, v):
-        self.poses.append((x, y, yaw, v))
+    def __call__(self, pose):
+        self.poses.append(np.array(pose))
         return [self.gain * 0.01, self.speed]
 
 
@@ -84,13 +84,27 @@ def test_mpc_adapter_feeds_noisy_pose_and_options():
     np.testing.assert_array_equal(pol.controller.waypoints, env.road.points)
     a = pol.act(obs, info)
     assert a.dtype == np.float32 and a[0] == pytest.approx(0.03) and a[1] == pytest.approx(0.4)
-    x, y, yaw, v = pol.controller.poses[0]
+    x, y, yaw = pol.controller.poses[0]
     err = np.array([x, y]) - info["pose"][:2]
     # a constant bias (tau huge) with no jitter: the error equals the drawn bias
     np.testing.assert_allclose(err, np.random.default_rng(2).standard_normal(3)[:2] * 0.05,
                                atol=1e-12)
     assert yaw == pytest.approx(info["pose"][2])
-    assert v == pytest.approx(info["speed"])
+
+
+def test_real_mpc_laps_the_oval_with_localization_error():
+    """gvfrl.control.mpc through the adapter, AMCL-like error on, 0.25 m/s: one lap, in lane."""
+    from gvfrl.evaluation.runner import RunSpec, run_one
+    from gvfrl.sim.worlds import load_world
+    length = load_world("jackal", "oval").road.length
+    cfg = _cfg(MPCPolicyConfig(options={"weights": {"position": 10.0}}))
+    res = run_one(cfg, RunSpec("MPC", "oval", "ccw", 0.25, length / 0.25 + 6.0))
+    assert not res.metrics.left_lane and res.laps >= 1.0
+    assert res.metrics.avg_abs_alpha < 0.4
+    assert np.all(res.trace["target_speed"] <= 0.25)
+    with pytest.raises(ValueError, match="policy.options"):
+        run_one(_cfg(MPCPolicyConfig(options={"horizn": 3})), RunSpec("MPC", "oval", "ccw",
+                                                                      0.25, 1.0))
 
 
 def test_mpc_registry_entry_uses_config_noise():

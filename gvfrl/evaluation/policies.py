@@ -28,6 +28,7 @@ __all__ = [
     "LocalizationNoise",
     "PurePursuitPolicy",
     "MPCPolicy",
+    "mpc_controller",
     "TensorDictPolicy",
     "POLICY_REGISTRY",
     "register_policy",
@@ -139,9 +140,12 @@ class MPCPolicy:
     Args:
         noise: the localization error model (None = the true pose).
         speed: reference speed (m/s), None = ``env.max_speed``.
-        options: keyword arguments of the MPC controller (``gvfrl.control.mpc``).
-        factory: builds the controller as ``factory(waypoints, speed, **options)``; None uses
-            ``gvfrl.control.mpc`` (imported on first use).
+        options: keyword arguments of the controller (for
+            :class:`gvfrl.control.mpc.MPCController`: horizon, min_spacing, downsample,
+            preview, weights (a dict of :class:`~gvfrl.control.mpc.MPCWeights` fields), ...).
+        factory: builds the controller as ``factory(waypoints, speed, **options)``; the
+            controller maps a pose array (x, y, yaw) to ``[steer, target speed]`` when called
+            and may have ``reset()``. None = :class:`gvfrl.control.mpc.MPCController`.
     """
 
     def __init__(self, noise: LocalizationNoise | None = None, speed: float | None = None,
@@ -152,10 +156,10 @@ class MPCPolicy:
         self.controller = None
 
     def reset(self, env) -> None:
-        factory = self.factory if self.factory is not None else _mpc_factory()
+        factory = self.factory if self.factory is not None else mpc_controller
         speed = float(env.max_speed if self.speed is None else self.speed)
         self.controller = factory(np.asarray(env.road.points), speed, **self.options)
-        if hasattr(self.controller, "reset"):
+        if callable(getattr(self.controller, "reset", None)):
             self.controller.reset()
         if self.noise is not None:
             self.noise.reset()
@@ -163,22 +167,33 @@ class MPCPolicy:
     def act(self, obs: dict, info: dict) -> np.ndarray:
         if self.controller is None:
             raise RuntimeError("MPCPolicy.act called before reset(env)")
-        pose = info["pose"] if self.noise is None else self.noise(info["pose"])
-        a = self.controller.act(float(pose[0]), float(pose[1]), float(pose[2]),
-                                float(info["speed"]))
-        return np.asarray(a, np.float32).reshape(2)
+        pose = np.asarray(info["pose"], np.float64)
+        pose = pose if self.noise is None else self.noise(pose)
+        return np.asarray(self.controller(pose), np.float32).reshape(2)
 
 
-def _mpc_factory() -> Callable:
-    """``gvfrl.control.mpc``'s controller constructor as ``f(waypoints, speed, **options)``."""
+def mpc_controller(waypoints, speed: float, **options):
+    """:class:`gvfrl.control.mpc.MPCController` for ``waypoints`` at reference ``speed`` m/s.
+
+    ``options`` are its keyword arguments; ``weights`` may be a dict of MPCWeights fields and
+    ``speed_bounds`` a list (as they come from YAML).
+    """
     try:
-        mpc = importlib.import_module("gvfrl.control.mpc")
+        from gvfrl.control.mpc import MPCController, MPCWeights
     except ImportError as err:
         raise ImportError(f"policy mpc: gvfrl.control.mpc is not available ({err})") from err
-    make = getattr(mpc, "make_mpc_controller", None)
-    if make is None:
-        raise ImportError("policy mpc: gvfrl.control.mpc has no make_mpc_controller")
-    return make
+    opts = dict(options)
+    if isinstance(opts.get("weights"), dict):
+        try:
+            opts["weights"] = MPCWeights(**opts["weights"])
+        except TypeError as err:
+            raise ValueError(f"policy.options.weights: {err}") from None
+    if "speed_bounds" in opts:
+        opts["speed_bounds"] = tuple(opts["speed_bounds"])
+    try:
+        return MPCController(waypoints, target_speed=speed, **opts)
+    except TypeError as err:
+        raise ValueError(f"policy.options: {err}") from None
 
 
 class TensorDictPolicy:
@@ -267,8 +282,12 @@ def _build_pure_pursuit(pcfg, env, seed: int) -> DrivingPolicy:
 
 @register_policy("mpc")
 def _build_mpc(pcfg, env, seed: int) -> DrivingPolicy:
+    from omegaconf import OmegaConf
     noise = LocalizationNoise.from_config(pcfg.localization, _dt(env), seed)
-    return MPCPolicy(noise, pcfg.speed, dict(pcfg.options))
+    options = pcfg.options
+    options = (OmegaConf.to_container(options, resolve=True) if OmegaConf.is_config(options)
+               else dict(options))
+    return MPCPolicy(noise, pcfg.speed, options)
 
 
 def load_checkpoint_module(path: str, loader: str | None, env, device: str,
