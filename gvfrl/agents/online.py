@@ -1,0 +1,240 @@
+"""Online pieces of the TORCS-like agents: environment, psi module, exploration, evaluation.
+
+* :func:`make_online_env`: ``TransformedEnv(GymWrapper(CumulantObservation(TorcsLikeEnv)),
+  InitTracker())``. The cumulants [alpha, beta] of ``info`` are exposed as the ``cumulant``
+  entry (so TorchRL stores ``("next", "cumulant")`` = c_{t+1} of Algorithm 1, line 6); no
+  policy reads it. The DDPG-LowDim baseline instead gets [alpha, beta] as the observation
+  ``lowdim`` (``low_dim=True``), available to it at test time too.
+* :class:`PsiModule`: phi = predictor(s) without gradient, psi = [phi, last_action,
+  speed / max_speed] (docs/conventions.md, speed normalized: docs/ddpg.md).
+* :func:`make_ou_exploration`: TorchRL's ``OrnsteinUhlenbeckProcessModule`` with the paper's
+  theta = 1.0, sigma = 0.1, dt = 0.01 and no annealing. Its update is Euler-Maruyama,
+  x' = x + theta (mu - x) dt + sigma sqrt(dt) N(0, 1), whose stationary standard deviation is
+  sigma sqrt(dt / (1 - (1 - theta dt)^2)) = sigma / sqrt(theta (2 - theta dt))
+  (:func:`ou_stationary_std`; the continuous process has sigma / sqrt(2 theta)).
+* :func:`evaluate`: one deterministic episode per test track (no exploration noise, no
+  actuation noise, fixed seed) and its metrics: episode length, mean |alpha|, mean |beta|,
+  std of the change in target-speed command (jerkiness, Fig. 27), return, mean speed, and
+  the alpha trace (Fig. 28).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl.data import Bounded
+from torchrl.envs import GymWrapper, InitTracker, TransformedEnv
+from torchrl.modules import OrnsteinUhlenbeckProcessModule
+
+from ..config import make_env_from_config
+from .ddpg_networks import psi_from_phi
+
+__all__ = [
+    "CumulantObservation",
+    "make_online_env",
+    "PsiModule",
+    "make_ou_exploration",
+    "UnbatchedPolicy",
+    "ou_stationary_std",
+    "evaluate",
+    "EVAL_METRICS",
+]
+
+EVAL_METRICS = ("episode_length", "mean_abs_alpha", "mean_abs_beta", "speed_jerk_std", "return", "mean_speed_kmh")
+
+
+class CumulantObservation(gym.Wrapper):
+    """Adds ``cumulant`` = [info[name] for name in names] (float32) to the observation dict.
+
+    Args:
+        env: a Dict-observation gymnasium env whose ``info`` carries the cumulant fields.
+        names: the info fields (default alpha, beta).
+    """
+
+    def __init__(self, env: gym.Env, names: Sequence[str] = ("alpha", "beta")) -> None:
+        super().__init__(env)
+        self.names = tuple(names)
+        spaces = dict(env.observation_space.spaces)
+        spaces["cumulant"] = gym.spaces.Box(-np.inf, np.inf, (len(self.names),), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+
+    def _add(self, obs: dict, info: dict) -> dict:
+        missing = [n for n in self.names if n not in info]
+        if missing:
+            raise KeyError(f"CumulantObservation: info has no field(s) {missing} (fields: {sorted(info)})")
+        obs = dict(obs)
+        obs["cumulant"] = np.array([info[n] for n in self.names], np.float32)
+        return obs
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._add(obs, info), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._add(obs, info), reward, terminated, truncated, info
+
+
+def make_online_env(env_cfg, *, cumulants: Sequence[str] = ("alpha", "beta"), low_dim: bool = False,
+                    seed: int | None = None, **overrides) -> TransformedEnv:
+    """The training environment as a TorchRL env (GymWrapper + InitTracker for the OU noise).
+
+    Args:
+        env_cfg: a :class:`gvfrl.config.TorcsEnvConfig` (training tracks, eq. 15 sampling).
+        cumulants: info fields of the ``cumulant`` entry.
+        low_dim: add the ``lowdim`` = [alpha, beta] observation (DDPG-LowDim).
+        seed: seed of the env's RNG (track choice, noise).
+        overrides: keyword arguments for :class:`gvfrl.envs.TorcsLikeEnv`.
+    """
+    if env_cfg.world != "torcs":
+        raise ValueError(f"make_online_env: env.world must be 'torcs' for the DDPG agents, got {env_cfg.world!r}")
+    gym_env = CumulantObservation(make_env_from_config(env_cfg, low_dim=low_dim, **overrides), cumulants)
+    env = TransformedEnv(GymWrapper(gym_env), InitTracker())
+    if seed is not None:
+        env.set_seed(int(seed))
+    return env
+
+
+def unwrapped_env(env: TransformedEnv):
+    """The :class:`~gvfrl.envs.TorcsLikeEnv` inside a :func:`make_online_env` env."""
+    return env.base_env._env.unwrapped
+
+
+class PsiModule(TensorDictModuleBase):
+    """Writes ``phi`` = predictor(s) (no gradient) and ``psi`` = [phi, last_action, speed * scale].
+
+    Args:
+        predictor: the GVF predictor (a TensorDictModule writing ``phi``).
+        speed_scale: 1 / max_speed_kmh.
+    """
+
+    def __init__(self, predictor, speed_scale: float) -> None:
+        super().__init__()
+        self.predictor = predictor
+        self.speed_scale = float(speed_scale)
+        self.in_keys = list(dict.fromkeys(predictor.in_keys))
+        self.out_keys = ["phi", "psi"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Adds phi and psi to ``tensordict``."""
+        with torch.no_grad():
+            self.predictor(tensordict)
+        phi = tensordict.get("phi")
+        tensordict.set("psi", psi_from_phi(phi, tensordict.get("last_action"), tensordict.get("speed"), self.speed_scale))
+        return tensordict
+
+
+class UnbatchedPolicy(TensorDictModuleBase):
+    """Runs ``module`` on a batch of one when the input has no batch dimension.
+
+    The TorchRL wrapper of a single gymnasium env yields unbatched tensordicts
+    (``pixels`` (1, H, W)); the image encoders need (*B, 1, H, W).
+
+    Args:
+        module: a TensorDictModule(-like) with ``in_keys`` and ``out_keys``.
+    """
+
+    def __init__(self, module) -> None:
+        super().__init__()
+        self.module = module
+        self.in_keys = list(module.in_keys)
+        self.out_keys = list(module.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes the module's outputs into ``tensordict``."""
+        if tensordict.batch_dims > 0:
+            return self.module(tensordict)
+        sub = self.module(tensordict.select(*self.in_keys).unsqueeze(0).contiguous())
+        for key in self.out_keys:
+            tensordict.set(key, sub.get(key)[0])
+        return tensordict
+
+
+def make_ou_exploration(action_spec, *, theta: float = 1.0, sigma: float = 0.1, dt: float = 0.01) -> OrnsteinUhlenbeckProcessModule:
+    """OU noise added to the actor's action, clipped to the action box (no annealing).
+
+    ``eps`` stays 1 (eps_init = eps_end = 1) and sigma stays constant (no sigma_min): the
+    paper anneals nothing. ``safe=True`` projects the noisy action back onto ``action_spec``.
+    """
+    if not isinstance(action_spec, Bounded):
+        action_spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
+    return OrnsteinUhlenbeckProcessModule(spec=action_spec, eps_init=1.0, eps_end=1.0, annealing_num_steps=1,
+                                          theta=theta, sigma=sigma, dt=dt, mu=0.0, safe=True)
+
+
+def ou_stationary_std(theta: float, sigma: float, dt: float) -> float:
+    """Stationary std of the Euler-Maruyama OU recursion used by TorchRL (see module doc)."""
+    a = 1.0 - theta * dt
+    if abs(a) >= 1.0:
+        raise ValueError(f"ou_stationary_std: |1 - theta dt| = {abs(a)} >= 1, the recursion has no stationary law")
+    return sigma * math.sqrt(dt / (1.0 - a * a))
+
+
+def _obs_td(obs: dict) -> dict:
+    out = {}
+    for k, v in obs.items():
+        t = torch.from_numpy(np.asarray(v))
+        out[k] = t.unsqueeze(0)
+    return out
+
+
+@torch.no_grad()
+def evaluate(policy: Callable[[TensorDictBase], TensorDictBase], env_cfg, roads: Sequence[str], *,
+             max_steps: int = 300, seed: int = 0, low_dim: bool = False, envs: dict | None = None,
+             keep_traces: bool = False) -> dict:
+    """One deterministic episode per track; returns ``{road: {metric: value, ("trace": ...)}}``.
+
+    Args:
+        policy: reads a batch-1 TensorDict of the observation and writes ``action``
+            (the actor, with psi for GVF-DDPG, without exploration noise).
+        env_cfg: the env config (its noise settings; actuation noise is turned off).
+        roads: test tracks.
+        max_steps: episode length limit (10 Hz steps).
+        seed: reset seed of every episode (same image noise every evaluation).
+        envs: a cache ``{road: env}`` reused between evaluations (filled when given).
+        keep_traces: also return ``alpha`` and ``speed_cmd`` traces (Fig. 28).
+
+    Metrics: see :data:`EVAL_METRICS` (speed in km/h, alpha/beta dimensionless/rad).
+    """
+    from tensordict import TensorDict
+    results = {}
+    for road in roads:
+        env = envs.get(road) if envs is not None else None
+        if env is None:
+            env = make_env_from_config(env_cfg, roads=[road], road_sampling="cycle", max_steps=max_steps,
+                                       actuation_noise=False, low_dim=low_dim)
+            if envs is not None:
+                envs[road] = env
+        obs, info = env.reset(seed=seed, options={"road": road})
+        alphas, betas, cmds, speeds, ret = [], [], [], [], 0.0
+        for _ in range(max_steps):
+            td = TensorDict(_obs_td(obs), batch_size=[1])
+            action = policy(td).get("action")[0].clamp(-1.0, 1.0).numpy()
+            obs, reward, terminated, truncated, info = env.step(action)
+            alphas.append(info["alpha"])
+            betas.append(info["beta"])
+            speeds.append(info["speedX"])
+            cmds.append(float(action[1]))
+            ret += reward
+            if terminated or truncated:
+                break
+        dc = np.diff(np.asarray(cmds)) if len(cmds) > 1 else np.zeros(1)
+        res = {
+            "episode_length": float(len(alphas)),
+            "mean_abs_alpha": float(np.mean(np.abs(alphas))),
+            "mean_abs_beta": float(np.mean(np.abs(betas))),
+            "speed_jerk_std": float(np.std(dc)),
+            "return": float(ret),
+            "mean_speed_kmh": float(np.mean(speeds)),
+        }
+        if keep_traces:
+            res["trace"] = {"alpha": np.asarray(alphas, np.float32), "speed_cmd": np.asarray(cmds, np.float32)}
+        results[road] = res
+    return results
