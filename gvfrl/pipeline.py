@@ -1,0 +1,207 @@
+"""``python -m gvfrl.pipeline``: the whole Jackal pipeline of the paper, end to end (``make demo``).
+
+Stages (each resumes or is skipped when its output is complete, so an interrupted run is
+simply started again):
+
+1. preview: a pure-pursuit lap in each simulated world (camera strip, trajectory, metrics);
+2. collect: random-walk bags on training roads (``python -m gvfrl.collect``);
+3. process: bags -> the 10 Hz dataset (``python -m gvfrl.process``);
+4. train: GVF predictions, then BCQ on psi (``python -m gvfrl.train algo=gvf_bcq``);
+5. evaluate: GVF-BCQ, MPC and pure pursuit in closed loop on a test road
+   (``python -m gvfrl.evaluate``), one combined table (``results.md``) and the figures.
+
+The default is the demo scale (minutes on a 2-core CPU); ``+experiment=paper`` sets the
+paper's (40 h of data, 500k buffer, 5M + 5M updates) for users with the hardware.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List
+
+import hydra
+from hydra import compose
+from omegaconf import DictConfig, OmegaConf
+
+__all__ = ["PipelineConfig", "run_pipeline"]
+
+
+@dataclass
+class PipelineConfig:
+    """``conf/pipeline.yaml``. Lengths m, speeds m/s, durations s."""
+
+    out: str = "outputs/demo"
+    seed: int = 0
+    preview: bool = True
+    # collect
+    train_roads: List[str] = field(default_factory=lambda: ["circle", "kidney", "serpent"])
+    directions: List[str] = field(default_factory=lambda: ["ccw", "cw"])
+    seconds_per_bag: float = 45.0
+    # train (overrides of conf/train.yaml, e.g. "algo.gvf.total_updates=4000")
+    train_overrides: List[str] = field(default_factory=list)
+    # evaluate
+    eval_roads: List[str] = field(default_factory=lambda: ["rectangle_round"])
+    eval_speeds: List[float] = field(default_factory=lambda: [0.4])
+    eval_directions: List[str] = field(default_factory=lambda: ["ccw", "cw"])
+    eval_seconds: float = 90.0
+    methods: List[str] = field(default_factory=lambda: ["gvf_bcq", "mpc", "pure_pursuit"])
+    workers: int = 2
+    progress: bool = True
+
+
+def _register():
+    from hydra.core.config_store import ConfigStore
+    from .train import register_configs as reg_train
+    from .bags.config import register_configs as reg_bags
+    from .evaluation.config import register_eval_configs
+    reg_train()
+    reg_bags()
+    register_eval_configs()
+    ConfigStore.instance().store(name="pipeline_schema", node=PipelineConfig)
+
+
+def _stage(name: str) -> None:
+    print(f"\n=== gvfrl.pipeline: {name} ===", flush=True)
+
+
+def _collect(cfg, out: Path) -> Path:
+    from .bags.collect import collect
+    bags = out / "bags"
+    if (bags / "DONE").exists():
+        print(f"bags already collected in {bags}")
+        return bags
+    if bags.exists():  # an interrupted collection: its last bag may be partial
+        shutil.rmtree(bags)
+    c = compose("collect", overrides=[
+        f"out={bags}", f"roads=[{','.join(cfg.train_roads)}]",
+        f"directions=[{','.join(cfg.directions)}]", f"seconds_per_bag={cfg.seconds_per_bag}",
+        f"seed={cfg.seed}", f"progress={str(cfg.progress).lower()}"])
+    collect(OmegaConf.to_object(c))
+    (bags / "DONE").write_text("complete\n")
+    return bags
+
+
+def _process(cfg, out: Path, bags: Path) -> Path:
+    from .bags.build import build_dataset
+    ds = out / "dataset"
+    if (ds / "meta.json").exists():
+        print(f"dataset already built in {ds}")
+        return ds
+    c = compose("process", overrides=[
+        f"inputs=[{bags}]", f"out={ds}", f"roads_file={bags / 'roads.yaml'}",
+        f"workers={cfg.workers}", f"progress={str(cfg.progress).lower()}"])
+    build_dataset(OmegaConf.to_object(c))
+    return ds
+
+
+def _train(cfg, out: Path, ds: Path) -> Path:
+    from .train import run as train_run
+    tdir = out / "train"
+    c = compose("train", overrides=["algo=gvf_bcq", f"dataset={ds}", f"out_dir={tdir}",
+                                    f"seed={cfg.seed}", f"progress={str(cfg.progress).lower()}",
+                                    *cfg.train_overrides])
+    if not (tdir / "policy.pt").exists():
+        train_run(c)
+    else:
+        print(f"policy already trained: {tdir / 'policy.pt'}")
+    return tdir / "policy.pt"
+
+
+_POLICY = {"gvf_bcq": ("checkpoint", "GVF-BCQ"), "e2e_bcq": ("checkpoint", "E2E-BCQ"),
+           "mpc": ("mpc", "MPC"), "pure_pursuit": ("pure_pursuit", "PP")}
+
+
+def _evaluate(cfg, out: Path, policy_path: Path) -> list[dict]:
+    from .evaluation.outputs import read_summary_csv
+    from .evaluation import evaluate
+    rows = []
+    for method in cfg.methods:
+        if method not in _POLICY:
+            raise ValueError(f"pipeline.methods: unknown method {method!r} (known: {list(_POLICY)})")
+        group, label = _POLICY[method]
+        edir = out / "eval" / method
+        if not (edir / "summary.csv").exists():
+            ov = [f"policy={group}", f"policy.label={label}", f"out_dir={edir}",
+                  f"grid.roads=[{','.join(cfg.eval_roads)}]",
+                  f"grid.max_speeds=[{','.join(str(s) for s in cfg.eval_speeds)}]",
+                  f"grid.directions=[{','.join(cfg.eval_directions)}]",
+                  f"duration_s={cfg.eval_seconds}", f"seed={cfg.seed}",
+                  f"workers={cfg.workers}", f"progress={str(cfg.progress).lower()}"]
+            if group == "checkpoint":
+                ov.append(f"policy.path={policy_path}")
+            evaluate(compose("evaluate", overrides=ov), edir)
+        rows += read_summary_csv(edir / "summary.csv")
+    return rows
+
+
+def _combine(out: Path, rows: list[dict]) -> Path:
+    from .evaluation.plots import plot_evaluation
+    from .evaluation.outputs import read_trace_csv
+    from .evaluation.report import write_report
+    comb = out / "eval" / "combined"
+    comb.mkdir(parents=True, exist_ok=True)
+    traces = {}
+    for method_dir in (out / "eval").iterdir():
+        for f in sorted((method_dir / "runs").glob("*.csv")) if method_dir.name != "combined" else []:
+            traces[f.stem] = read_trace_csv(f)
+    report = write_report(comb, rows, title="gvfrl demo: closed-loop evaluation")
+    try:
+        plot_evaluation(comb, rows, traces=traces)
+    except Exception as err:  # figures are a convenience; the table is the result
+        print(f"gvfrl.pipeline: combined figures skipped ({type(err).__name__}: {err})")
+    shutil.copy(report, out / "results.md")
+    return out / "results.md"
+
+
+def run_pipeline(cfg) -> Path:
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    times = {}
+    if cfg.preview:
+        _stage("preview: a pure-pursuit lap in each world")
+        from .sim.preview import preview_lap
+        for world, road in (("jackal", cfg.eval_roads[0]), ("torcs", "dirt-4")):
+            m = preview_lap(world, road, out / "preview")
+            print(f"{world}/{road}: reward/s {m['reward_per_s']:.3f}, mean |alpha| "
+                  f"{m['avg_abs_alpha']:.3f}, {m['steps']} steps")
+        times["preview"] = time.time() - t0
+    t = time.time()
+    _stage("collect: random-walk bags")
+    bags = _collect(cfg, out)
+    times["collect"] = time.time() - t
+    t = time.time()
+    _stage("process: bags -> dataset")
+    ds = _process(cfg, out, bags)
+    times["process"] = time.time() - t
+    t = time.time()
+    _stage("train: GVF predictions, then BCQ on psi")
+    policy = _train(cfg, out, ds)
+    times["train"] = time.time() - t
+    t = time.time()
+    _stage("evaluate: " + ", ".join(cfg.methods))
+    rows = _evaluate(cfg, out, policy)
+    results = _combine(out, rows)
+    times["evaluate"] = time.time() - t
+    times["total"] = time.time() - t0
+    (out / "pipeline_times.json").write_text(json.dumps(times, indent=2))
+    print("\n" + results.read_text())
+    print(f"gvfrl.pipeline: done in {times['total'] / 60:.1f} min; results in {results}; "
+          f"figures under {out}")
+    return results
+
+
+_register()
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="pipeline")
+def main(cfg: DictConfig) -> None:
+    run_pipeline(cfg)
+
+
+if __name__ == "__main__":
+    main()
