@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -118,9 +119,9 @@ def make_baseline(channels):
 
 
 # ------------------------------------------------------------------- gvfrl step
-def make_ours(light, fuse_next):
-    pred = make_gvf_predictor(H, W, 8, light=light, channels_last=True)
-    disc = make_behavior_discriminator(H, W, light=light, channels_last=True)
+def make_ours(light, fuse_next, channels_last=True):
+    pred = make_gvf_predictor(H, W, 8, light=light, channels_last=channels_last)
+    disc = make_behavior_discriminator(H, W, light=light, channels_last=channels_last)
     gl = GVFLoss(pred, gammas=GAMMAS, correction="resampling", rho_bar=1.0, fuse_next=fuse_next)
     bl = BehaviorLoss(disc, UniformBox.jackal())
     opt_g = torch.optim.Adam(gl.parameters(), lr=1e-4, fused=True)
@@ -153,29 +154,39 @@ def fake_batch(seed):
                                 "terminated": torch.zeros(BATCH, 1, dtype=torch.bool)}}, [BATCH])
 
 
-def steps_per_second(step, seconds, min_steps=3):
+def alternated_rates(steps, seconds, min_rounds=4):
+    """Steps per second of each stepper, from the median step time over alternated rounds.
+
+    The steppers run in turn (A, B, A, B, ...) so that a shared, noisy CPU loads them alike.
+    """
     batches = [(fake_batch(i), fake_batch(100 + i).exclude("next")) for i in range(2)]
-    step(*batches[0])  # warm-up (oneDNN primitive creation)
-    step(*batches[1])
-    n, t0 = 0, time.perf_counter()
-    while n < min_steps or time.perf_counter() - t0 < seconds:
-        step(*batches[n % 2])
-        n += 1
-    return n / (time.perf_counter() - t0)
+    for step in steps:  # warm-up (oneDNN primitive creation, allocator)
+        step(*batches[0])
+        step(*batches[1])
+    times = [[] for _ in steps]
+    t0, rounds = time.perf_counter(), 0
+    while rounds < min_rounds or time.perf_counter() - t0 < seconds:
+        for k, step in enumerate(steps):
+            t = time.perf_counter()
+            step(*batches[rounds % 2])
+            times[k].append(time.perf_counter() - t)
+        rounds += 1
+    return [1.0 / statistics.median(ts) for ts in times]
 
 
 def bench_updates(seconds):
     for label, channels, light in (("paper", PAPER_CHANNELS, False), ("light", LIGHT_CHANNELS, True)):
         torch.manual_seed(0)
-        # interleave baseline and ours twice, keep the best of each (shared, noisy CPU)
-        base, ours = [], []
-        for _ in range(2):
-            base.append(steps_per_second(make_baseline(channels), seconds))
-            ours.append(steps_per_second(make_ours(light, fuse_next=False), seconds))
-        emit(f"gvf_train_steps_per_s_{label}", max(ours), "steps/s", max(base))
+        steppers = [make_baseline(channels), make_ours(light, fuse_next=False),
+                    make_ours(light, fuse_next=False, channels_last=False)]
         if light:  # one forward over s and s' (GVFLoss(fuse_next=True)), for the record
-            fused = steps_per_second(make_ours(light, fuse_next=True), seconds)
-            emit(f"gvf_train_steps_per_s_{label}_fuse_next", fused, "steps/s", max(base))
+            steppers.append(make_ours(light, fuse_next=True))
+        rates = alternated_rates(steppers, seconds)
+        emit(f"gvf_train_steps_per_s_{label}", rates[1], "steps/s", rates[0])
+        # ablation: gvfrl's update with NCHW (contiguous) convolutions, baseline = channels_last
+        emit(f"gvf_train_steps_per_s_{label}_contiguous_vs_channels_last", rates[2], "steps/s", rates[1])
+        if light:
+            emit(f"gvf_train_steps_per_s_{label}_fuse_next", rates[3], "steps/s", rates[0])
 
 
 # ------------------------------------------------------------------- sampling
@@ -248,7 +259,7 @@ def main():
     parser.add_argument("--skip-updates", action="store_true")
     parser.add_argument("--skip-sampling", action="store_true")
     args = parser.parse_args()
-    seconds = 2.0 if args.quick else 5.0
+    seconds = 6.0 if args.quick else 20.0
     if not args.skip_updates:
         bench_updates(seconds)
     if not args.skip_sampling:

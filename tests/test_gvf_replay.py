@@ -142,3 +142,17 @@ def test_feeder_state_round_trip_and_cycle(dataset):
     assert a.epoch == 1
     for _ in range(5):
         assert torch.equal(a.next_chunk(), b.next_chunk())
+
+
+@pytest.mark.parametrize("width", [16, 120, 10])
+def test_mirror_rows_word_and_byte_paths(width):
+    from gvfrl.data.replay import _mirror_rows_
+
+    rng = np.random.default_rng(0)
+    px = rng.integers(0, 256, (6, 1, 3, width), dtype=np.uint8)
+    rows = np.array([0, 3, 4])
+    out = px.copy()
+    _mirror_rows_(out, rows)
+    expected = px.copy()
+    expected[rows] = px[rows, ..., ::-1]
+    assert np.array_equal(out, expected)

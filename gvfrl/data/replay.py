@@ -213,8 +213,7 @@ class OfflineReplay(_ReplayBase):
         flipped = (vindex & 1).bool() if self.flip else torch.zeros(n, dtype=torch.bool)
         pixels = np.take(self._pixels_np, take.numpy(), axis=0)
         if flipped.any():
-            mirror = np.flatnonzero(np.tile(flipped.numpy(), 2 if with_next else 1))
-            pixels[mirror] = pixels[mirror, ..., ::-1]
+            _mirror_rows_(pixels, np.flatnonzero(np.tile(flipped.numpy(), 2 if with_next else 1)))
         pixels = torch.from_numpy(pixels)
         speed = c["speed"][take].unsqueeze(-1)
         last_action = c["last_action"][take]
@@ -294,6 +293,19 @@ class OfflineReplay(_ReplayBase):
             vindex = self.buffer.storage[index].get("vindex")
             rho = importance.compute_rho(self.gather(vindex, with_next=False))
             _write_rho(self.buffer, index, rho, self.rho_key)
+
+
+def _mirror_rows_(pixels: np.ndarray, rows: np.ndarray) -> None:
+    """Mirrors ``pixels[rows]`` left-right in place (last axis = image width).
+
+    With a row width that is a multiple of 8 bytes, the reversal runs on 64-bit words
+    (reverse the word order, then byte-swap each word): 8x fewer strided element copies.
+    """
+    if pixels.dtype == np.uint8 and pixels.shape[-1] % 8 == 0 and pixels.flags.c_contiguous:
+        words = pixels.view(np.uint64)
+        words[rows] = words[rows, ..., ::-1].byteswap()
+    else:
+        pixels[rows] = pixels[rows, ..., ::-1]
 
 
 def _write_rho(buffer: TensorDictReplayBuffer, index: torch.Tensor, rho: torch.Tensor, rho_key: str) -> None:
