@@ -7,6 +7,7 @@ Every failure is a :class:`~gvfrl.bags.errors.BagError` naming the bag, topic an
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -95,6 +96,24 @@ def _stamp(msg, t_bag: int, s: StreamConfig, bag, start_ns: int) -> int:
     return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
 
 
+def _raw_header_stamp(raw, ros2: bool) -> int | None:
+    """``header.stamp`` (ns) read straight from a serialized message whose first field is a
+    ``std_msgs/Header`` (no deserialization of the image data); None if not decodable.
+
+    ROS1: ``uint32 seq, uint32 sec, uint32 nsec`` little-endian at bytes 0..12; ROS2 CDR: a
+    4-byte encapsulation header (little-endian kind 0x0001) then ``int32 sec, uint32 nanosec``.
+    """
+    if len(raw) < 12:
+        return None
+    if ros2:
+        if raw[1] != 1:  # not little-endian CDR
+            return None
+        sec, nsec = struct.unpack_from("<iI", raw, 4)
+    else:
+        sec, nsec = struct.unpack_from("<II", raw, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def read_streams(path, topics: BagTopicsConfig) -> BagStreams:
     """Read the stamps and values of every configured stream of one bag (no image data kept).
 
@@ -115,8 +134,12 @@ def read_streams(path, topics: BagTopicsConfig) -> BagStreams:
             for conn, t_bag, raw in reader.messages(connections=[c for c in conns.values() if c is not None]):
                 name = by_id[conn.id]
                 s = getattr(topics, name)
-                msg = reader.deserialize(raw, conn.msgtype)
-                t = _stamp(msg, t_bag, s, bag, start)
+                t = None
+                if name == "camera":  # stamps only: skip deserializing the image
+                    t = t_bag if s.stamp == "bag" else _raw_header_stamp(raw, reader.is2)
+                if t is None:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    t = _stamp(msg, t_bag, s, bag, start)
                 if last[name] is not None and t < last[name]:
                     raise BagError(bag, f"non-monotonic {s.stamp} stamps: {(t - start) * 1e-9:.6f} s after "
                                    f"{(last[name] - start) * 1e-9:.6f} s", topic=s.topic, time=(t - start) * 1e-9)
