@@ -149,10 +149,7 @@ def _combine(out: Path, rows: list[dict]) -> Path:
         for f in sorted((method_dir / "runs").glob("*.csv")) if method_dir.name != "combined" else []:
             traces[f.stem] = read_trace_csv(f)
     report = write_report(comb, rows, title="gvfrl demo: closed-loop evaluation")
-    try:
-        plot_evaluation(comb, rows, traces=traces)
-    except Exception as err:  # figures are a convenience; the table is the result
-        print(f"gvfrl.pipeline: combined figures skipped ({type(err).__name__}: {err})")
+    plot_evaluation(None, rows, out_dir=comb, traces=traces, trajectories=False)
     shutil.copy(report, out / "results.md")
     return out / "results.md"
 
