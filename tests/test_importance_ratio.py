@@ -72,6 +72,8 @@ def test_rho_matches_formula_and_clipping():
     ref = reference_rho(td, g_min=0.2, lo=0.05, hi=3.0)
     np.testing.assert_allclose(rho.numpy(), ref, rtol=2e-4)
     assert rho.min() >= 0.05 and rho.max() <= 3.0 and (ref == 3.0).any()
+    # evaluating the discriminator in chunks changes nothing
+    torch.testing.assert_close(make_ir(disc, rho_range=(0.05, 3.0), g_min=0.2, chunk_size=7).compute_rho(td), rho)
 
 
 def test_outside_proposal_support_raises():

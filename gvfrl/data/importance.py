@@ -126,10 +126,11 @@ class ImportanceRatio(Transform):
         was_training = disc.training
         disc.eval()
         try:
-            n = tensordict.shape[0] if tensordict.ndim else 1
-            step = self.chunk_size or n
-            logits = [self._logit(tensordict[i : i + step]) for i in range(0, n, step)] if tensordict.ndim else [self._logit(tensordict)]
-            logit = torch.cat(logits) if tensordict.ndim else logits[0]
+            if tensordict.ndim == 0 or self.chunk_size is None or tensordict.shape[0] <= self.chunk_size:
+                logit = self._logit(tensordict)
+            else:
+                step = self.chunk_size
+                logit = torch.cat([self._logit(tensordict[i : i + step]) for i in range(0, tensordict.shape[0], step)])
         finally:
             disc.train(was_training)
         bound = self.logit_bound
