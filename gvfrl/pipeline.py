@@ -43,6 +43,7 @@ class PipelineConfig:
     seconds_per_bag: float = 45.0
     # train (overrides of conf/train.yaml, e.g. "algo.gvf.total_updates=4000")
     train_overrides: List[str] = field(default_factory=list)
+    e2e_overrides: List[str] = field(default_factory=list)  # for algo=e2e_bcq
     # evaluate
     eval_roads: List[str] = field(default_factory=lambda: ["rectangle_round"])
     eval_speeds: List[float] = field(default_factory=lambda: [0.4])
@@ -98,12 +99,15 @@ def _process(cfg, out: Path, bags: Path) -> Path:
     return ds
 
 
-def _train(cfg, out: Path, ds: Path) -> Path:
+def _train(cfg, out: Path, ds: Path, algo: str) -> Path:
+    """Train ``algo`` (gvf_bcq or e2e_bcq) into ``<out>/train`` (GVF-BCQ) or
+    ``<out>/train_e2e``; a finished policy is kept, an interrupted run resumes."""
     from .train import run as train_run
-    tdir = out / "train"
-    c = compose("train", overrides=["algo=gvf_bcq", f"dataset={ds}", f"out_dir={tdir}",
+    tdir = out / ("train" if algo == "gvf_bcq" else "train_e2e")
+    overrides = list(cfg.train_overrides if algo == "gvf_bcq" else cfg.e2e_overrides)
+    c = compose("train", overrides=[f"algo={algo}", f"dataset={ds}", f"out_dir={tdir}",
                                     f"seed={cfg.seed}", f"progress={str(cfg.progress).lower()}",
-                                    *cfg.train_overrides])
+                                    *overrides])
     if not (tdir / "policy.pt").exists():
         train_run(c)
     else:
@@ -115,7 +119,7 @@ _POLICY = {"gvf_bcq": ("checkpoint", "GVF-BCQ"), "e2e_bcq": ("checkpoint", "E2E-
            "mpc": ("mpc", "MPC"), "pure_pursuit": ("pure_pursuit", "PP")}
 
 
-def _evaluate(cfg, out: Path, policy_path: Path) -> list[dict]:
+def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
     from .evaluation.outputs import read_summary_csv
     from .evaluation import evaluate
     rows = []
@@ -132,7 +136,7 @@ def _evaluate(cfg, out: Path, policy_path: Path) -> list[dict]:
                   f"duration_s={cfg.eval_seconds}", f"seed={cfg.seed}",
                   f"workers={cfg.workers}", f"progress={str(cfg.progress).lower()}"]
             if group == "checkpoint":
-                ov.append(f"policy.path={policy_path}")
+                ov.append(f"policy.path={policies[method]}")
             evaluate(compose("evaluate", overrides=ov), edir)
         rows += read_summary_csv(edir / "summary.csv")
     return rows
@@ -176,12 +180,15 @@ def run_pipeline(cfg) -> Path:
     ds = _process(cfg, out, bags)
     times["process"] = time.time() - t
     t = time.time()
-    _stage("train: GVF predictions, then BCQ on psi")
-    policy = _train(cfg, out, ds)
+    policies = {}
+    for algo in [m for m in cfg.methods if m in ("gvf_bcq", "e2e_bcq")]:
+        _stage("train: GVF predictions, then BCQ on psi" if algo == "gvf_bcq"
+               else "train: E2E-BCQ on pixels")
+        policies[algo] = _train(cfg, out, ds, algo)
     times["train"] = time.time() - t
     t = time.time()
     _stage("evaluate: " + ", ".join(cfg.methods))
-    rows = _evaluate(cfg, out, policy)
+    rows = _evaluate(cfg, out, policies)
     results = _combine(out, rows)
     times["evaluate"] = time.time() - t
     times["total"] = time.time() - t0

@@ -1,0 +1,29 @@
+# @package _global_
+# The larger experiment behind docs/results.md (a few hours of a 2-core CPU): all six training
+# roads, GVF-BCQ against E2E-BCQ (equal total update budgets), MPC and pure pursuit on the
+# three test roads and their damaged variants, both speeds and directions.
+out: outputs/results
+train_roads: [circle, rectangle, triangle, kidney, serpent, figure8]
+seconds_per_bag: 120.0
+train_overrides:
+  - algo.gvf.capacity=100000
+  - algo.gvf.warmup=5000
+  - algo.gvf.total_updates=15000
+  - algo.gvf.batch_size=64
+  - algo.gvf.light=true
+  - algo.gvf.checkpoint_every=2500
+  - algo.gvf.log_every=100
+  - algo.bcq.total_updates=15000
+  - algo.bcq.checkpoint_every=2500
+  - algo.bcq.log_every=100
+e2e_overrides:
+  - algo.bcq.total_updates=30000
+  - algo.bcq.batch_size=64
+  - algo.bcq.light=true
+  - algo.bcq.checkpoint_every=2500
+  - algo.bcq.log_every=100
+eval_roads: [rectangle_round, oval, complex, rectangle_round-D, oval-D, complex-D]
+eval_speeds: [0.4, 0.25]
+eval_directions: [ccw, cw]
+eval_seconds: 120.0
+methods: [gvf_bcq, e2e_bcq, mpc, pure_pursuit]
