@@ -127,3 +127,26 @@ def test_skip_bad_bags_processes_the_rest(tmp_path):
     td, meta2 = open_dataset(tmp_path / "ds")
     assert meta2["skipped"] == meta["skipped"] and td.batch_size[0] == 21
     assert "SKIPPED bad: " in (tmp_path / "ds" / "summary.txt").read_text()
+
+
+def test_corrupt_frame_mid_bag(tmp_path):
+    """A frame that does not decode: named with its time; with skip_bad_bags the bag's rows
+    are removed from the already-allocated dataset."""
+    d = tmp_path / "bags"
+    d.mkdir()
+    write_synthetic_bag(d / "a_good.bag", seconds=1.5, image=small_image_config())
+    img = small_image_config()
+    jpg = cv2.imencode(".jpg", synthetic_frame(0, img))[1].tobytes()
+    with BagWriter(d / "b_bad.bag", "ros1", BagTopicsConfig()) as w:
+        for k in range(15):
+            t = 0.1 * k
+            w.write_jpeg(ns(t), ns(t), jpg if k != 9 else b"\xff\xd8 not a jpeg")
+            w.write_pose(ns(t), ns(t), 1.5, 0.01 * k, np.pi / 2)
+            w.write_action(ns(t), ns(t), 0.0, 0.3)
+    with pytest.raises(BagError, match=r"b_bad\.bag, topic /camera/image_color/compressed, t=0\.900 s: camera frame 9"):
+        process(tmp_path, [d])
+    meta = process(tmp_path, [d], skip_bad_bags=True)
+    assert [b["bag"] for b in meta["bags"]] == ["a_good"] and meta["skipped"][0]["bag"] == "b_bad"
+    td, _ = open_dataset(tmp_path / "ds")
+    assert td.batch_size[0] == meta["bags"][0]["rows"] == 16
+    assert set(td["bag_id"].tolist()) == {0}
