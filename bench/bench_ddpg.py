@@ -1,0 +1,174 @@
+"""Throughput of online GVF-DDPG on this CPU against the plain TorchRL DDPG-example pattern.
+
+Prints one JSON line per figure:
+
+* ``env_fps_collector``: frames/s of the training collector (``torchrl.collectors.Collector``,
+  frames_per_batch 1, GymWrapper(TorcsLikeEnv) + InitTracker, psi + actor + OU policy);
+  baseline = the bare gymnasium env stepped with a constant action (the simulator alone), so
+  the ratio is the share of the simulator's speed left after the policy and the collector.
+* ``gvf_ddpg_updates_per_s``: one full GVF-DDPG update (GVF TD step on a rho batch,
+  discriminator step, DDPG step, soft target update) as :meth:`OnlineDDPGAgent.update` runs it;
+  baseline = the same networks and losses driven the way sota-implementations/ddpg/ddpg.py
+  drives them: eager, contiguous (NCHW) convolutions, default for-loop Adam, a cloned
+  TensorDict batch, separate critic then actor backward passes, ``.item()`` per loss, and
+  psi(s), psi(s') computed by two separate predictor calls. Target: ratio >= 1.5.
+* ``ddpg_image_updates_per_s``: the same comparison for DDPG-Image.
+
+Options: ``--batch`` (default 128, the batch of the runs), ``--updates`` (default 3 timed updates after 2 warm-up),
+``--frames`` (collector frames, default 60), ``--light`` (light conv channels), ``--threads``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from gvfrl.agents.ddpg import OnlineDDPGAgent
+from gvfrl.agents.ddpg_config import DDPGAlgoConfig
+from gvfrl.agents.ddpg_networks import psi_from_phi
+from gvfrl.agents.online import make_online_env
+from gvfrl.config import TorcsEnvConfig, make_env_from_config
+from gvfrl.data.replay import TransitionReplay
+from torchrl.collectors import Collector
+from tensordict import TensorDict
+
+
+def emit(name, value, unit, baseline=None):
+    rec = {"name": name, "value": round(value, 3), "unit": unit}
+    if baseline is not None:
+        rec.update(baseline=round(baseline, 3), ratio=round(value / baseline, 3))
+    print(json.dumps(rec), flush=True)
+
+
+def fake_transitions(n, lowdim=False, seed=0):
+    g = torch.Generator().manual_seed(seed)
+
+    def obs():
+        d = {"pixels": torch.randint(0, 256, (n, 1, 64, 128), dtype=torch.uint8, generator=g),
+             "speed": 100 * torch.rand(n, 1, generator=g), "last_action": 2 * torch.rand(n, 2, generator=g) - 1}
+        if lowdim:
+            d["lowdim"] = torch.rand(n, 2, generator=g) - 0.5
+        return d
+
+    nxt = obs()
+    nxt.update(cumulant=torch.rand(n, 2, generator=g) - 0.5, reward=torch.rand(n, 1, generator=g),
+               done=torch.zeros(n, 1, dtype=torch.bool), terminated=torch.zeros(n, 1, dtype=torch.bool))
+    return TensorDict({**obs(), "action": 1.8 * torch.rand(n, 2, generator=g) - 0.9,
+                       "next": TensorDict(nxt, [n])}, [n])
+
+
+def build(agent_name, fast, args):
+    cfg = OmegaConf.structured(DDPGAlgoConfig(agent=agent_name, batch_size=args.batch, warmup=args.batch,
+                                              capacity=1024, light=args.light, channels_last=fast, fused_adam=fast))
+    torch.manual_seed(0)
+    agent = OnlineDDPGAgent(cfg, 100.0)
+    replay = TransitionReplay(1024, importance=agent.importance(), generator=torch.Generator().manual_seed(0))
+    data = fake_transitions(512, lowdim=agent_name == "ddpg_lowdim")
+    if not agent.is_gvf:
+        data.set("rho", torch.ones(512))
+    replay.extend(data)
+    return agent, replay
+
+
+def baseline_update(agent: OnlineDDPGAgent, replay: TransitionReplay):
+    """The sota-implementations/ddpg update pattern on the same networks (see module doc)."""
+    cfg = agent.cfg
+    if agent.is_gvf:
+        agent.gvf_loss.rho_bar = replay.rho_bar
+        gout = agent.gvf_loss(replay.sample(cfg.batch_size, "rho").clone())
+        agent.gvf_optim.zero_grad()
+        gout["loss_gvf"].backward()
+        agent.gvf_optim.step()
+        gout["loss_gvf"].item()
+        bout = agent.behavior_loss(replay.sample(cfg.batch_size, "uniform").clone())
+        agent.behavior_optim.zero_grad()
+        bout["loss_behavior"].backward()
+        agent.behavior_optim.step()
+        bout["loss_behavior"].item()
+    batch = replay.sample(cfg.batch_size, "uniform").clone()
+    if agent.is_gvf:
+        with torch.no_grad():
+            nxt = batch.get("next")
+            for td in (batch, nxt):
+                phi = agent.predictor(td.select("pixels", "speed", "last_action").clone()).get("phi")
+                td.set("psi", psi_from_phi(phi, td.get("last_action"), td.get("speed"), agent.speed_scale))
+    batch = agent.ddpg_batch(batch) if not agent.is_gvf else TensorDict(
+        {"psi": batch["psi"], "action": batch["action"],
+         "next": batch.get("next").select("psi", "reward", "done", "terminated")}, batch.shape)
+    q_loss, *_ = agent.ddpg_loss.loss_value(batch)
+    agent.critic_optim.zero_grad()
+    q_loss.backward()
+    agent.critic_optim.step()
+    actor_loss, *_ = agent.ddpg_loss.loss_actor(batch)
+    agent.actor_optim.zero_grad()
+    actor_loss.backward()
+    agent.actor_optim.step()
+    q_loss.item(), actor_loss.item()
+    agent.target_updater.step()
+
+
+def time_updates(fn, n_warm, n):
+    for _ in range(n_warm):
+        fn()
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - t)
+
+
+def bench_updates(agent_name, args):
+    fast_agent, fast_rb = build(agent_name, True, args)
+    base_agent, base_rb = build(agent_name, False, args)
+    fast = time_updates(lambda: fast_agent.update(fast_rb), 2, args.updates)
+    base = time_updates(lambda: baseline_update(base_agent, base_rb), 2, args.updates)
+    emit(f"{agent_name}_updates_per_s", fast, "updates/s", base)
+
+
+def bench_collector(args):
+    env_cfg = OmegaConf.structured(TorcsEnvConfig(roads=["dirt-2"]))
+    raw = make_env_from_config(env_cfg)
+    raw.reset(seed=0)
+    a = np.zeros(2, np.float32)
+    t = time.perf_counter()
+    for _ in range(args.frames):
+        *_, term, trunc, _ = raw.step(a)
+        if term or trunc:
+            raw.reset()
+    raw_fps = args.frames / (time.perf_counter() - t)
+    cfg = OmegaConf.structured(DDPGAlgoConfig(light=args.light))
+    agent = OnlineDDPGAgent(cfg, 100.0)
+    env = make_online_env(env_cfg, seed=0)
+    collector = Collector(env, agent.exploration_policy(env.action_spec), frames_per_batch=1,
+                          total_frames=args.frames + 10, trust_policy=True)
+    it = iter(collector)
+    for _ in range(10):
+        next(it)
+    t = time.perf_counter()
+    for _ in range(args.frames):
+        next(it)
+    fps = args.frames / (time.perf_counter() - t)
+    collector.shutdown()
+    emit("env_fps_collector", fps, "frames/s", raw_fps)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--updates", type=int, default=3)
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--light", action="store_true")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    bench_collector(args)
+    bench_updates("gvf_ddpg", args)
+    bench_updates("ddpg_image", args)
+
+
+if __name__ == "__main__":
+    main()
