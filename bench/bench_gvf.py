@@ -259,7 +259,7 @@ def main():
     parser.add_argument("--skip-updates", action="store_true")
     parser.add_argument("--skip-sampling", action="store_true")
     args = parser.parse_args()
-    seconds = 6.0 if args.quick else 20.0
+    seconds = 6.0 if args.quick else 12.0
     if not args.skip_updates:
         bench_updates(seconds)
     if not args.skip_sampling:
