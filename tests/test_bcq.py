@@ -486,3 +486,55 @@ def test_policy_with_extractor_writes_state_and_action():
     assert out["psi"].shape == (B, 8)
     a = out["action"]
     assert a.shape == (B, A) and ((a >= LOW) & (a <= HIGH)).all()
+
+
+def test_target_value_follows_soft_updates_and_loaded_state():
+    """The target networks used in the critic target are the (soft-updated, loaded) target parameters."""
+    loss, nets = make_loss()
+    updater = SoftUpdate(loss, tau=0.5)
+    opt = torch.optim.Adam(loss.parameters(), lr=0.05)
+    s2 = make_data()["next", "psi"]
+
+    def reference(l):
+        torch.manual_seed(7)
+        rep = s2.repeat_interleave(N, 0)
+        dec = l.vae_network.decode(rep)
+        with torch.no_grad():
+            with l.target_actor_network_params.to_module(l.actor_network):
+                act = l.actor_network(rep, dec)
+            with l.target_qvalue_network_params.to_module(l.qvalue_network):
+                q = l.qvalue_network(rep, act).squeeze(-1)
+        return (0.75 * q.min(0).values + 0.25 * q.max(0).values).view(-1, N).max(-1).values
+
+    def ours(l):
+        torch.manual_seed(7)
+        return l.next_state_value(s2)
+
+    loss(make_data())  # builds the cached target copies
+    for _ in range(3):
+        out = loss(make_data())
+        opt.zero_grad()
+        (out["loss_vae"] + out["loss_qvalue"] + out["loss_actor"]).backward()
+        opt.step()
+        updater.step()
+    torch.testing.assert_close(ours(loss), reference(loss))
+    other, _ = make_loss()
+    other(make_data())
+    other.load_state_dict(loss.state_dict())
+    torch.testing.assert_close(ours(other), reference(loss))
+
+
+def test_repeated_forwards_equal_repeat_then_forward():
+    """The split-first-layer paths equal the plain forward on repeat_interleave'd states."""
+    torch.manual_seed(0)
+    nets = make_bcq_networks(S, LOW, HIGH, hidden=16, latent_dim=2)
+    n, s = 6, torch.randn(4, S)
+    rep = s.repeat_interleave(n, 0)
+    torch.manual_seed(1)
+    dec_rep = nets.vae.decode_repeated(s, n)
+    torch.manual_seed(1)
+    torch.testing.assert_close(dec_rep, nets.vae.decode(rep))
+    a = LOW + (HIGH - LOW) * torch.rand(4 * n, A)
+    torch.testing.assert_close(nets.actor.forward_repeated(s, a, n), nets.actor(rep, a))
+    torch.testing.assert_close(nets.qvalue.forward_repeated(s, a, n), nets.qvalue(rep, a))
+    torch.testing.assert_close(nets.qvalue.q1_repeated(s, a, n), nets.qvalue.q1(rep, a))

@@ -97,6 +97,22 @@ def _mlp(in_dim: int, out_dim: int, hidden: int, depth: int = 2) -> nn.Sequentia
     return nn.Sequential(*layers)
 
 
+def _mlp_repeated(mlp: nn.Sequential, state: torch.Tensor, other: torch.Tensor, n: int) -> torch.Tensor:
+    """``mlp(cat([state.repeat_interleave(n, 0), other], -1))`` without repeating the state.
+
+    The first layer is split as ``W_s s + W_x x + b``: ``W_s s`` is computed once per state and
+    broadcast over its ``n`` rows of ``other`` (rows grouped per state, as ``repeat_interleave``).
+    For E2E-BCQ, where the state is a wide image feature vector, this removes most of the
+    target's work.
+    """
+    first: nn.Linear = mlp[0]
+    s_dim = state.shape[-1]
+    h_state = nn.functional.linear(state, first.weight[:, :s_dim])  # (B, H)
+    h_other = nn.functional.linear(other, first.weight[:, s_dim:], first.bias)  # (B * n, H)
+    h = (h_other.view(state.shape[0], n, -1) + h_state.unsqueeze(1)).view(-1, h_other.shape[-1])
+    return mlp[1:](h)
+
+
 class BCQVAE(nn.Module):
     """Conditional VAE of the behavior policy: encoder (s, a) -> (mean, log-std), decoder (s, z) -> a.
 
@@ -151,6 +167,14 @@ class BCQVAE(nn.Module):
             z = self.sample_prior(state.shape[:-1], device=state.device, dtype=state.dtype)
         return self.box.squash(self.decoder(torch.cat([state, z], -1)))
 
+    def decode_repeated(self, state: torch.Tensor, n: int) -> torch.Tensor:
+        """``n`` prior samples per state, ``(B, S) -> (B * n, A)``, rows grouped per state.
+
+        Equal to ``decode(state.repeat_interleave(n, 0))`` without repeating the state.
+        """
+        z = self.sample_prior((state.shape[0] * n,), device=state.device, dtype=state.dtype)
+        return self.box.squash(_mlp_repeated(self.decoder, state, z, n))
+
     def forward(
         self, state: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -183,6 +207,11 @@ class BCQPerturbation(nn.Module):
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Perturbed action, inside the box."""
         xi = torch.tanh(self.net(torch.cat([state, action], -1)))
+        return self.box.clamp(torch.addcmul(action, self.max_perturbation, xi))
+
+    def forward_repeated(self, state: torch.Tensor, action: torch.Tensor, n: int) -> torch.Tensor:
+        """``forward(state.repeat_interleave(n, 0), action)`` without repeating the state."""
+        xi = torch.tanh(_mlp_repeated(self.net, state, action, n))
         return self.box.clamp(torch.addcmul(action, self.max_perturbation, xi))
 
 
@@ -218,6 +247,14 @@ class BCQTwinCritic(nn.Module):
     def q1(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The first critic only, shape ``(*batch, 1)``."""
         return self.members[0](torch.cat([state, action], -1))
+
+    def forward_repeated(self, state: torch.Tensor, action: torch.Tensor, n: int) -> torch.Tensor:
+        """``forward(state.repeat_interleave(n, 0), action)`` without repeating the state."""
+        return torch.stack([_mlp_repeated(m, state, action, n) for m in self.members], 0)
+
+    def q1_repeated(self, state: torch.Tensor, action: torch.Tensor, n: int) -> torch.Tensor:
+        """``q1(state.repeat_interleave(n, 0), action)`` without repeating the state."""
+        return _mlp_repeated(self.members[0], state, action, n)
 
 
 @dataclass

@@ -64,10 +64,15 @@ class BCQPolicy(TensorDictModuleBase):
         batch = state.shape[:-1]
         flat = state.reshape(-1, state.shape[-1])
         n = self.num_samples
-        rep = flat.repeat_interleave(n, 0)
-        candidates = self.actor(rep, self.vae.decode(rep))
-        q1_fn = getattr(self.qvalue, "q1", None)
-        q1 = q1_fn(rep, candidates) if callable(q1_fn) else self.qvalue(rep, candidates)[0]
+        if all(callable(getattr(m, f, None)) for m, f in
+               ((self.vae, "decode_repeated"), (self.actor, "forward_repeated"), (self.qvalue, "q1_repeated"))):
+            candidates = self.actor.forward_repeated(flat, self.vae.decode_repeated(flat, n), n)
+            q1 = self.qvalue.q1_repeated(flat, candidates, n)
+        else:
+            rep = flat.repeat_interleave(n, 0)
+            candidates = self.actor(rep, self.vae.decode(rep))
+            q1_fn = getattr(self.qvalue, "q1", None)
+            q1 = q1_fn(rep, candidates) if callable(q1_fn) else self.qvalue(rep, candidates)[0]
         q1 = q1.reshape(-1, n)
         best = q1.argmax(-1)
         chosen = candidates.reshape(-1, n, candidates.shape[-1])[torch.arange(flat.shape[0]), best]

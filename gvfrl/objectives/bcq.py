@@ -32,6 +32,7 @@ the extractor, s and s' go through it in one forward pass.
 from __future__ import annotations
 
 import contextlib
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -277,10 +278,31 @@ class BCQLoss(LossModule):
     def in_keys(self, values):
         self._in_keys = values
 
+    @staticmethod
+    def _bound_copy(module: nn.Module, params: TensorDictBase) -> nn.Module:
+        """A copy of ``module`` whose parameters *are* ``params`` (shared storage, no swap per call).
+
+        Soft updates, optimizer steps and ``load_state_dict`` act in place on ``params``, so the
+        copy always sees the current values; the cache holding it is dropped on ``.to()``.
+        """
+        clone = copy.deepcopy(module)
+        params.to_module(clone)
+        return clone
+
     @property
     @_cache_values
-    def _cached_detached_qvalue_params(self):
-        return self.qvalue_network_params.detach()
+    def _cached_target_actor(self) -> nn.Module:
+        return self._bound_copy(self.actor_network, self.target_actor_network_params)
+
+    @property
+    @_cache_values
+    def _cached_target_qvalue(self) -> nn.Module:
+        return self._bound_copy(self.qvalue_network, self.target_qvalue_network_params)
+
+    @property
+    @_cache_values
+    def _cached_detached_qvalue(self) -> nn.Module:
+        return self._bound_copy(self.qvalue_network, self.qvalue_network_params.detach())
 
     # ------------------------------------------------------------------ building blocks
     def _get(self, tensordict: TensorDictBase, key, *, next_: bool = False) -> torch.Tensor:
@@ -322,12 +344,27 @@ class BCQLoss(LossModule):
             return state.detach()
         return state
 
-    def _q1(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        q1 = getattr(self.qvalue_network, "q1", None)
-        return q1(state, action) if callable(q1) else self.qvalue_network(state, action)[0]
+    @staticmethod
+    def _q1(critic: nn.Module, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        q1 = getattr(critic, "q1", None)
+        return q1(state, action) if callable(q1) else critic(state, action)[0]
 
     def _decode_prior(self, state: torch.Tensor) -> torch.Tensor:
         return self.vae_network.decode(state)
+
+    @staticmethod
+    def _on_repeated(module: nn.Module, state: torch.Tensor, other: torch.Tensor, n: int) -> torch.Tensor:
+        """``module(state.repeat_interleave(n, 0), other)``, through ``forward_repeated`` when the module has it."""
+        fn = getattr(module, "forward_repeated", None)
+        if callable(fn):
+            return fn(state, other, n)
+        return module(state.repeat_interleave(n, 0), other)
+
+    def _decode_prior_repeated(self, state: torch.Tensor, n: int) -> torch.Tensor:
+        fn = getattr(self.vae_network, "decode_repeated", None)
+        if callable(fn):
+            return fn(state, n)
+        return self.vae_network.decode(state.repeat_interleave(n, 0))
 
     def next_state_value(self, next_state: torch.Tensor, next_action: torch.Tensor | None = None) -> torch.Tensor:
         """BCQ's bootstrap value of s', shape ``(B,)``, no gradient.
@@ -340,13 +377,11 @@ class BCQLoss(LossModule):
         """
         n = self.num_action_samples
         with torch.no_grad():
-            rep = next_state.repeat_interleave(n, 0)
             if next_action is None:
-                next_action = self._decode_prior(rep)
-            with self.target_actor_network_params.to_module(self.actor_network):
-                next_action = self.actor_network(rep, next_action)
-            with self.target_qvalue_network_params.to_module(self.qvalue_network):
-                q = self.qvalue_network(rep, next_action).squeeze(-1).float()  # (num_q, B * n)
+                next_action = self._decode_prior_repeated(next_state, n)
+            next_action = self._on_repeated(self._cached_target_actor, next_state, next_action, n)
+            q = self._on_repeated(self._cached_target_qvalue, next_state, next_action, n)
+            q = q.squeeze(-1).float()  # (num_q, B * n)
             mixed = self.lmbda * q.min(0).values + (1.0 - self.lmbda) * q.max(0).values
             return mixed.view(-1, n).max(-1).values
 
@@ -411,8 +446,7 @@ class BCQLoss(LossModule):
             with torch.no_grad():
                 decoded_action = self._decode_prior(state.detach())
         action = self.actor_network(state, decoded_action)
-        with self._cached_detached_qvalue_params.to_module(self.qvalue_network):
-            q1 = self._q1(state, action).squeeze(-1).float()
+        q1 = self._q1(self._cached_detached_qvalue, state, action).squeeze(-1).float()
         loss = -q1
         weights = self._maybe_get_priority_weight(tensordict)
         loss = self._reduce_loss(loss, weights=weights)
@@ -420,7 +454,7 @@ class BCQLoss(LossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """All three BCQ terms on a batch of transitions, sharing one extractor pass and one decode."""
+        """All three BCQ terms on a batch of transitions, sharing the extractor's features."""
         flat = tensordict.reshape(-1) if tensordict.batch_dims != 1 else tensordict
         with self._autocast(flat.get(self.tensor_keys.action)):
             out, td_error = self._forward(flat)
@@ -429,13 +463,9 @@ class BCQLoss(LossModule):
 
     def _forward(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
         state, next_state = self.states(tensordict)
-        batch, n = state.shape[0], self.num_action_samples
-        with torch.no_grad():  # one decoder pass for the actor's and the target's prior samples
-            both = torch.cat([state.detach(), next_state.repeat_interleave(n, 0)], 0)
-            decoded = self._decode_prior(both)
         loss_vae, meta_vae = self.vae_loss(tensordict, state=state)
-        loss_q, meta_q = self.qvalue_loss(tensordict, state=state, next_state=next_state, next_action=decoded[batch:])
-        loss_actor, meta_actor = self.actor_loss(tensordict, state=state, decoded_action=decoded[:batch])
+        loss_q, meta_q = self.qvalue_loss(tensordict, state=state, next_state=next_state)
+        loss_actor, meta_actor = self.actor_loss(tensordict, state=state)
         td_error = meta_q.pop("td_error")
         out = TensorDict(loss_vae=loss_vae, loss_qvalue=loss_q, loss_actor=loss_actor, **meta_q, **meta_actor, **meta_vae)
         return out, td_error

@@ -1,0 +1,275 @@
+"""Benchmark: BCQ updates per second, gvfrl's BCQLoss against an eager reference-style BCQ.
+
+Figures (one JSON line each):
+- ``bcq_updates_per_s_psi``: GVF-BCQ, 11-dim psi state, 2-dim action, batch 128, hidden 256,
+  latent 4, 10 action samples, float32.
+- ``bcq_updates_per_s_psi_bf16_autocast``: the same with bfloat16 autocast on both sides
+  (``BCQLoss(autocast_dtype=torch.bfloat16)``; the baseline step under ``torch.autocast``).
+- ``bcq_updates_per_s_e2e_image``: E2E-BCQ on 1x60x120 uint8 images (+ speed, last action),
+  same sizes, the project's Fig. 10 extractor ``gvfrl.modules.ImageStateEncoder`` (paper-sized:
+  4 stride-2 convs 32-64-64-128, 4099 features) on both sides.
+
+Baseline (``baseline_kind`` in the JSON): d3rlpy 2.8.1 pins ``gymnasium==1.0.0`` and would
+downgrade our gymnasium 1.4, so it is not installed. The baseline is a straightforward eager
+PyTorch BCQ update mirroring the reference code (sfujim/BCQ) and d3rlpy's structure: separate
+actor, critic and VAE networks with their own optimizers (plain ``torch.optim.Adam``), separate
+forwards and backwards per term, the state repeated before the networks in the target (so with
+images every network runs its own CNN on the 10x repeated batch, as d3rlpy's BCQ does), and a
+per-parameter Python loop for the soft target update. d3rlpy's per-transition Python replay
+sampling is left out. Both sides use the same batch, sizes and 2 torch threads.
+
+Run: ``python bench/bench_bcq.py [--quick]``; about a minute on an idle 2-core CPU (the image
+baseline alone takes a few seconds per update).
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import time
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.objectives import SoftUpdate
+
+from gvfrl.agents import make_bcq_networks
+from gvfrl.modules import ImageStateEncoder
+from gvfrl.objectives import BCQLoss
+
+LOW = torch.tensor([-math.pi / 2, 0.1])
+HIGH = torch.tensor([math.pi / 2, 0.6])
+BATCH, HIDDEN, LATENT, SAMPLES = 128, 256, 4, 10
+IMG = (1, 60, 120)
+
+
+# ---------------------------------------------------------------- shared pieces
+def make_encoder() -> nn.Module:
+    """The project's Fig. 10 extractor (gvfrl.modules.ImageStateEncoder, paper-sized, 60x120)."""
+    return ImageStateEncoder(IMG[1], IMG[2])
+
+
+def make_batch(image: bool, batch: int = BATCH) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    act = LOW + (HIGH - LOW) * torch.rand(batch, 2, generator=g)
+
+    def obs():
+        if image:
+            return {
+                "pixels": torch.randint(0, 256, (batch, *IMG), dtype=torch.uint8, generator=g),
+                "speed": torch.rand(batch, 1, generator=g),
+                "last_action": LOW + (HIGH - LOW) * torch.rand(batch, 2, generator=g),
+            }
+        return {"psi": torch.randn(batch, 11, generator=g)}
+
+    nxt = obs()
+    nxt.update(
+        reward=torch.randn(batch, 1, generator=g),
+        done=torch.zeros(batch, 1, dtype=torch.bool),
+        terminated=torch.zeros(batch, 1, dtype=torch.bool),
+    )
+    return TensorDict({**obs(), "action": act, "next": nxt}, [batch])
+
+
+# ---------------------------------------------------------------- gvfrl side
+def make_ours(image: bool, autocast: bool = False):
+    extractor = None
+    state_dim = 11
+    if image:
+        enc = make_encoder()
+        state_dim = enc.out_features
+        extractor = TensorDictModule(enc, in_keys=["pixels", "speed", "last_action"], out_keys=["psi"])
+    nets = make_bcq_networks(state_dim, LOW, HIGH, hidden=HIDDEN, latent_dim=LATENT)
+    loss = BCQLoss(nets.actor, nets.qvalue, nets.vae, bounds=(LOW, HIGH), feature_extractor=extractor,
+                   num_action_samples=SAMPLES, autocast_dtype=torch.bfloat16 if autocast else None)
+    loss.make_value_estimator(gamma=0.99)
+    updater = SoftUpdate(loss, tau=0.005)
+    opt = torch.optim.Adam(loss.parameters(), lr=1e-4, fused=True)
+
+    def step(td):
+        out = loss(td)
+        total = out["loss_vae"] + out["loss_qvalue"] + out["loss_actor"]
+        opt.zero_grad(set_to_none=True)
+        total.backward()
+        opt.step()
+        updater.step()
+
+    return step
+
+
+# ---------------------------------------------------------------- eager baseline
+def _head(in_dim, out_dim):
+    return nn.Sequential(nn.Linear(in_dim, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(),
+                         nn.Linear(HIDDEN, out_dim))
+
+
+class _Obs(nn.Module):
+    """Each baseline network owns its encoder (identity for psi), as in d3rlpy."""
+
+    def __init__(self, image: bool):
+        super().__init__()
+        self.enc = make_encoder() if image else None
+        self.out_dim = self.enc.out_features if image else 11
+
+    def forward(self, obs):
+        return obs if self.enc is None else self.enc(*obs)
+
+
+class RefActor(nn.Module):
+    def __init__(self, image):
+        super().__init__()
+        self.obs = _Obs(image)
+        self.net = _head(self.obs.out_dim + 2, 2)
+
+    def forward(self, obs, a):
+        d = 0.05 * (HIGH - LOW) / 2 * torch.tanh(self.net(torch.cat([self.obs(obs), a], 1)))
+        return torch.max(torch.min(a + d, HIGH), LOW)
+
+
+class RefCritic(nn.Module):
+    def __init__(self, image):
+        super().__init__()
+        self.obs1, self.obs2 = _Obs(image), _Obs(image)
+        self.q1 = _head(self.obs1.out_dim + 2, 1)
+        self.q2 = _head(self.obs2.out_dim + 2, 1)
+
+    def forward(self, obs, a):
+        return self.q1(torch.cat([self.obs1(obs), a], 1)), self.q2(torch.cat([self.obs2(obs), a], 1))
+
+    def first(self, obs, a):
+        return self.q1(torch.cat([self.obs1(obs), a], 1))
+
+
+class RefVAE(nn.Module):
+    def __init__(self, image):
+        super().__init__()
+        self.obs_e, self.obs_d = _Obs(image), _Obs(image)
+        self.e = _head(self.obs_e.out_dim + 2, 2 * LATENT)
+        self.d = _head(self.obs_d.out_dim + LATENT, 2)
+
+    def forward(self, obs, a):
+        mean, log_std = self.e(torch.cat([self.obs_e(obs), a], 1)).chunk(2, 1)
+        std = log_std.clamp(-4, 15).exp()
+        z = mean + std * torch.randn_like(std)
+        return self.decode(obs, z), mean, std
+
+    def decode(self, obs, z=None):
+        s = self.obs_d(obs)
+        if z is None:
+            z = torch.randn(s.shape[0], LATENT).clamp(-0.5, 0.5)
+        return (HIGH + LOW) / 2 + (HIGH - LOW) / 2 * torch.tanh(self.d(torch.cat([s, z], 1)))
+
+
+def make_baseline(image: bool, autocast: bool = False):
+    actor, critic, vae = RefActor(image), RefCritic(image), RefVAE(image)
+    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4)
+    opt_c = torch.optim.Adam(critic.parameters(), lr=1e-4)
+    opt_v = torch.optim.Adam(vae.parameters(), lr=1e-4)
+    keys = ("pixels", "speed", "last_action") if image else ("psi",)
+
+    def get(td):
+        vals = tuple(td[k] for k in keys)
+        return vals if image else vals[0]
+
+    def rep(obs):
+        if image:
+            return tuple(torch.repeat_interleave(o, SAMPLES, 0) for o in obs)
+        return torch.repeat_interleave(obs, SAMPLES, 0)
+
+    def step(td):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            _step(td)
+
+    def _step(td):
+        s, a, s2 = get(td), td["action"], get(td["next"])
+        r, not_done = td["next", "reward"], (~td["next", "terminated"]).float()
+        recon, mean, std = vae(s, a)
+        recon, mean, std = recon.float(), mean.float(), std.float()
+        vae_loss = F.mse_loss(recon, a) + 0.5 * (-0.5 * (1 + torch.log(std.pow(2)) - mean.pow(2) - std.pow(2)).mean())
+        opt_v.zero_grad()
+        vae_loss.backward()
+        opt_v.step()
+        with torch.no_grad():
+            s2r = rep(s2)
+            q1, q2 = critic_t(s2r, actor_t(s2r, vae.decode(s2r)))
+            q1, q2 = q1.float(), q2.float()
+            q = 0.75 * torch.min(q1, q2) + 0.25 * torch.max(q1, q2)
+            q = q.reshape(BATCH, -1).max(1)[0].reshape(-1, 1)
+            y = r + not_done * 0.99 * q
+        c1, c2 = critic(s, a)
+        critic_loss = F.mse_loss(c1.float(), y) + F.mse_loss(c2.float(), y)
+        opt_c.zero_grad()
+        critic_loss.backward()
+        opt_c.step()
+        actor_loss = -critic.first(s, actor(s, vae.decode(s))).float().mean()
+        opt_a.zero_grad()
+        actor_loss.backward()
+        opt_a.step()
+        for net, tgt in ((critic, critic_t), (actor, actor_t)):
+            for p, tp in zip(net.parameters(), tgt.parameters()):
+                tp.data.copy_(0.005 * p.data + 0.995 * tp.data)
+
+    return step
+
+
+# ---------------------------------------------------------------- timing
+def rate(step, td, seconds: float, warmup: int, min_updates: int = 3) -> float:
+    for _ in range(warmup):
+        step(td)
+    n, t0 = 0, time.perf_counter()
+    while True:
+        step(td)
+        n += 1
+        dt = time.perf_counter() - t0
+        if dt >= seconds and n >= min_updates:
+            return n / dt
+
+
+def measure(image: bool, seconds: float, rounds: int, autocast: bool = False) -> tuple[float, float]:
+    torch.manual_seed(0)
+    td = make_batch(image)
+    ours, base = make_ours(image, autocast), make_baseline(image, autocast)
+    warm, least = (1, 2) if image else (5, 3)
+    r_ours, r_base = [], []
+    for _ in range(rounds):  # interleaved rounds: both sides see the same machine load; best round kept
+        r_base.append(rate(base, td, seconds, warm, least))
+        r_ours.append(rate(ours, td, seconds, warm, least))
+    return max(r_ours), max(r_base)
+
+
+BASELINE_KIND = (
+    "eager PyTorch reference-style BCQ (separate networks/optimizers/backwards, state repeated "
+    "before the networks, per-network encoders as d3rlpy); d3rlpy 2.8.1 not installed: it pins gymnasium==1.0.0"
+)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter timing windows")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    secs = 1.5 if args.quick else 4.0
+    figures = (  # name, image, autocast, timing window (s), rounds
+        ("bcq_updates_per_s_psi", False, False, secs, 3),
+        ("bcq_updates_per_s_psi_bf16_autocast", False, True, secs, 3),
+        ("bcq_updates_per_s_e2e_image", True, False, secs, 1),
+    )
+    for name, image, autocast, window, rounds in figures:
+        ours, base = measure(image, window, rounds, autocast)
+        print(json.dumps({
+            "name": name, "value": round(ours, 2), "unit": "updates/s", "baseline": round(base, 2),
+            "ratio": round(ours / base, 2), "baseline_kind": BASELINE_KIND,
+            "precision": "bfloat16 autocast on both sides" if autocast else "float32",
+            "config": {"batch": BATCH, "hidden": HIDDEN, "latent": LATENT, "action_samples": SAMPLES,
+                       "obs": "1x60x120 uint8 + speed + last_action, ImageStateEncoder" if image else "psi 11",
+                       "threads": args.threads},
+        }), flush=True)
+
+
+if __name__ == "__main__":
+    main()
