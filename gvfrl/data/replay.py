@@ -267,9 +267,16 @@ class OfflineReplay(_ReplayBase):
         ``index``.
         """
         index = self._sample_index(batch_size, mode)
-        stored = self.buffer.storage[index]
-        out = self.gather(stored.get("vindex"), with_next=with_next)
-        out.set(self.rho_key, stored.get(self.rho_key))
+        # LazyTensorStorage keeps its content in a TensorDict; indexing its two columns
+        # directly skips building a TensorDict per batch.
+        columns = getattr(self.buffer.storage, "_storage", None)
+        if not isinstance(columns, TensorDictBase):
+            columns = self.buffer.storage[index]
+            index_cols = slice(None)
+        else:
+            index_cols = index
+        out = self.gather(columns.get("vindex")[index_cols], with_next=with_next)
+        out.set(self.rho_key, columns.get(self.rho_key)[index_cols])
         out.set("index", index)
         return out
 
@@ -303,7 +310,9 @@ def _mirror_rows_(pixels: np.ndarray, rows: np.ndarray) -> None:
     """
     if pixels.dtype == np.uint8 and pixels.shape[-1] % 8 == 0 and pixels.flags.c_contiguous:
         words = pixels.view(np.uint64)
-        words[rows] = words[rows, ..., ::-1].byteswap()
+        sub = words[rows]
+        sub.byteswap(inplace=True)
+        words[rows] = sub[..., ::-1]
     else:
         pixels[rows] = pixels[rows, ..., ::-1]
 
