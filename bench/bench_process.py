@@ -64,6 +64,30 @@ def write_bag(path: Path, jpegs: list[bytes], n_frames: int) -> None:
             w.write_jpeg(ns(t) + 4_000_000, ns(t), jpegs[k % len(jpegs)])
 
 
+def _decode_many(jpegs: list[bytes], n: int) -> float:
+    """Seconds to decode ``n`` frames (cycling ``jpegs``) with the fast path, in this process."""
+    cv2.setNumThreads(1)
+    cfg = ProcessConfig().image
+    t = time.perf_counter()
+    for i in range(n):
+        decode_fast(jpegs[i % len(jpegs)], cfg)
+    return time.perf_counter() - t
+
+
+def decode_scaling(jpegs: list[bytes], n: int = 300) -> tuple[float, float]:
+    """(frames/s in one process, frames/s in two spawned processes with a warm pool)."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    t1 = _decode_many(jpegs, n)
+    with cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as ex:
+        list(ex.map(_decode_many, [jpegs, jpegs], [1, 1]))  # start both workers
+        t = time.perf_counter()
+        list(ex.map(_decode_many, [jpegs, jpegs], [n, n]))
+        t2 = time.perf_counter() - t
+    return n / t1, 2 * n / t2
+
+
 def run(bags: list[Path], out: Path, wp: Path, fast: bool, workers: int) -> tuple[float, dict]:
     cfg = ProcessConfig(inputs=[str(b) for b in bags], out=str(out), overwrite=True, workers=workers, progress=False,
                         roads=[RoadSpec(pattern="*", waypoints=str(wp))])
@@ -105,6 +129,11 @@ def main() -> None:
         emit(name="decode_full_hd_jpeg_fps_1proc", value=round(n / t_fast, 1), unit="frames/s",
              baseline=round(n / t_ref, 1), ratio=round(t_ref / t_fast, 2), mad_gray_levels=round(mad, 3),
              jpeg_kb=round(np.mean([len(j) for j in jpegs]) / 1024, 1))
+
+        f1, f2 = decode_scaling(jpegs)
+        emit(name="decode_full_hd_jpeg_fps_2procs", value=round(f2, 1), unit="frames/s", baseline=round(f1, 1),
+             ratio=round(f2 / f1, 2), cores=os.cpu_count(), loadavg_1min=round(os.getloadavg()[0], 2),
+             note="fast path, warm pool of 2 spawned processes (no start-up); cores shared with other work")
 
         bags = [work / "a.bag", work / "b.bag"]
         for b in bags:

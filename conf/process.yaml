@@ -10,7 +10,7 @@ defaults:
 inputs: [data/bags]            # .bag files, ROS2 bag folders, folders of them, or globs
 out: data/dataset
 overwrite: false
-roads_file: data/bags/roads.yaml   # written by `python -m gvfrl.collect`; or give roads: inline
+roads_file: null               # null: the roads.yaml in the bag folders (written by gvfrl.collect)
 roads: []                      # [{pattern: "circle_*", waypoints: wp/circle.csv, crossing: false}]
 workers: 0                     # 0 = min(2, number of bags); one process per bag
 skip_bad_bags: false

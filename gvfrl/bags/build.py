@@ -141,7 +141,14 @@ def build_dataset(cfg: ProcessConfig, verbose: bool = True) -> dict:
     runner = _Runner(workers, len(bags))
     tmp = out.parent / f"{out.name}.tmp-{os.getpid()}"
     try:
-        runner.run(plan_bag, [(i, (b, cfg, specs)) for i, b in enumerate(bags)], planned)
+        from tqdm import tqdm
+
+        with tqdm(total=len(bags), unit="bag", desc="read", disable=not cfg.progress) as bar:
+            def planned_bar(i, res):
+                planned(i, res)
+                bar.update(1)
+
+            runner.run(plan_bag, [(i, (b, cfg, specs)) for i, b in enumerate(bags)], planned_bar)
         if not plans:
             raise ValueError(f"no usable bag among {len(bags)} (skipped: {[s['reason'] for s in skipped]})")
         if tmp.exists():

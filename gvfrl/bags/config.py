@@ -207,7 +207,8 @@ class ProcessConfig:
         out: dataset folder to write.
         overwrite: replace an existing dataset at ``out``.
         roads: road assignment (first matching pattern wins); ``roads_file``: a YAML file with a
-            ``roads:`` list of the same (the collector writes ``<bags>/roads.yaml``).
+            ``roads:`` list of the same (the collector writes ``<bags>/roads.yaml``); with
+            neither, the ``roads.yaml`` of the input folders is used.
         workers: worker processes (one bag each), 0 = min(2, number of bags).
         skip_bad_bags: skip (and report) bags that fail instead of stopping.
         progress: show a tqdm progress bar.

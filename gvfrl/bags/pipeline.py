@@ -62,12 +62,23 @@ def find_bags(inputs) -> list[Path]:
 
 
 def resolve_roads(cfg: ProcessConfig) -> list[RoadSpec]:
-    """Inline ``roads`` first, then those of ``roads_file`` (paths resolved)."""
+    """Inline ``roads`` first, then those of ``roads_file`` (paths resolved). With neither,
+    the ``roads.yaml`` files found in the input folders (or next to input bag files)."""
     specs = list(cfg.roads)
     if cfg.roads_file:
         specs += load_roads_file(cfg.roads_file)
     if not specs:
-        raise ValueError("config: no roads given (set roads: [...] or roads_file: <bags>/roads.yaml)")
+        seen = set()
+        for item in cfg.inputs:
+            for m in map(Path, sorted(glob.glob(str(item))) or [item]):
+                folder = m if m.is_dir() and not (m / "metadata.yaml").exists() else m.parent
+                f = (folder / "roads.yaml").resolve()
+                if f.is_file() and f not in seen:
+                    seen.add(f)
+                    specs += load_roads_file(f)
+    if not specs:
+        raise ValueError("config: no roads given (set roads: [...] or roads_file: <file>, or put a roads.yaml "
+                         "in the bag folder)")
     return specs
 
 
