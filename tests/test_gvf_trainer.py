@@ -85,6 +85,15 @@ def test_resume_equals_uninterrupted(dataset, tmp_path):
         assert list(csv.reader(f)) == full_rows
 
 
+def test_resume_refuses_another_config(dataset, tmp_path):
+    GVFTrainer.offline(config(total_updates=3), dataset, out_dir=tmp_path).train()
+    other = GVFTrainer.offline(config(total_updates=6, capacity=64), dataset, out_dir=tmp_path)
+    with pytest.raises(ValueError, match="capacity: checkpoint 96 != now 64"):
+        other.resume()
+    longer = GVFTrainer.offline(config(total_updates=6), dataset, out_dir=tmp_path)
+    assert longer.resume() and longer.step == 3  # a longer run may continue a shorter one
+
+
 def test_logs_the_paper_curves(dataset, tmp_path):
     trainer = GVFTrainer.offline(config(total_updates=10), dataset, out_dir=tmp_path)
     trainer.train()

@@ -384,8 +384,29 @@ class GVFTrainer:
             "rng": _rng_state(),
         }
 
+    #: config fields that may differ between a checkpoint and the run resuming it.
+    RESUMABLE_CHANGES = ("total_updates", "log_every", "checkpoint_every", "history_size")
+
+    def _check_config(self, saved: dict[str, Any]) -> None:
+        def norm(v):
+            return [norm(x) for x in v] if isinstance(v, (list, tuple)) else v
+
+        current = dataclasses.asdict(self.config)
+        diff = [
+            f"{k}: checkpoint {saved.get(k)!r} != now {current[k]!r}"
+            for k in current
+            if k not in self.RESUMABLE_CHANGES and norm(saved.get(k)) != norm(current[k])
+        ]
+        if diff:
+            raise ValueError("GVFTrainer: the checkpoint was written with another config: " + "; ".join(diff))
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restores :meth:`state_dict` into this (freshly built, same-config) trainer."""
+        """Restores :meth:`state_dict` into this (freshly built, same-config) trainer.
+
+        Raises ValueError naming the fields if the checkpoint's config differs (other than
+        :attr:`RESUMABLE_CHANGES`).
+        """
+        self._check_config(state["config"])
         self.step = int(state["step"])
         self.pushed = int(state["pushed"])
         self.gvf_loss.load_state_dict(state["gvf_loss"])
