@@ -1,6 +1,5 @@
 """Waypoint files, road assignment, eq. 13-14 labels, the expert's waypoint clean-up."""
 
-import math
 
 import numpy as np
 import pytest

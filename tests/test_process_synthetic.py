@@ -12,7 +12,6 @@ import pytest
 import torch
 
 from gvfrl.bags import build as build_mod
-from gvfrl.bags import pipeline
 from gvfrl.bags.build import build_dataset
 from gvfrl.bags.config import BagTopicsConfig, FieldMap, StreamConfig
 from gvfrl.bags.images import preprocess_reference

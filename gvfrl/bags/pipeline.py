@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import glob
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -214,11 +214,6 @@ def fill_bag(path, cfg: ProcessConfig, frame: np.ndarray, pixels_file: str, n_to
     if done != len(frame):
         raise BagError(path, f"camera topic yielded {done} of {len(frame)} planned frames", topic=cfg.bags.camera.topic)
     return done
-
-
-def summary_dict(cfg: ProcessConfig) -> dict:
-    """The config as a plain dict (for meta.json)."""
-    return asdict(cfg)
 
 
 def default_workers(cfg: ProcessConfig, n_bags: int) -> int:
