@@ -5,7 +5,7 @@
    (GVFLoss + BehaviorLoss, channels_last convolutions, fused Adam, no graph for s') against a
    straightforward eager PyTorch implementation of the same update kept here (separate
    forwards for s and s' with s' under no_grad, contiguous NCHW, default Adam), same
-   architecture, same run.
+   architecture, same run, steps alternated, fastest step of each kept.
 2. Replay sampling: batches of 128 per second drawn proportionally to rho from a 500k
    OfflineReplay, with s and s' gathered (pixels, speed, last_action, action, cumulant, flip)
    from a memory-mapped synthetic 500k x 1 x 60 x 120 uint8 dataset written to /tmp and
@@ -21,7 +21,6 @@ import argparse
 import json
 import math
 import shutil
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -155,9 +154,10 @@ def fake_batch(seed):
 
 
 def alternated_rates(steps, seconds, min_rounds=4):
-    """Steps per second of each stepper, from the median step time over alternated rounds.
+    """Steps per second of each stepper, from its fastest step over alternated rounds.
 
-    The steppers run in turn (A, B, A, B, ...) so that a shared, noisy CPU loads them alike.
+    The steppers run in turn (A, B, A, B, ...) so that a shared, noisy CPU loads them alike;
+    like ``timeit``, the fastest repetition is kept (other load only ever adds time).
     """
     batches = [(fake_batch(i), fake_batch(100 + i).exclude("next")) for i in range(2)]
     for step in steps:  # warm-up (oneDNN primitive creation, allocator)
@@ -171,7 +171,7 @@ def alternated_rates(steps, seconds, min_rounds=4):
             step(*batches[rounds % 2])
             times[k].append(time.perf_counter() - t)
         rounds += 1
-    return [1.0 / statistics.median(ts) for ts in times]
+    return [1.0 / min(ts) for ts in times]
 
 
 def bench_updates(seconds):
@@ -259,7 +259,7 @@ def main():
     parser.add_argument("--skip-updates", action="store_true")
     parser.add_argument("--skip-sampling", action="store_true")
     args = parser.parse_args()
-    seconds = 6.0 if args.quick else 12.0
+    seconds = 4.0 if args.quick else 8.0
     if not args.skip_updates:
         bench_updates(seconds)
     if not args.skip_sampling:
