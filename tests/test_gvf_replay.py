@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 
 from gvfrl.data import OfflineReplay, check_dataset, flip_
 from gvfrl.data.synthetic import make_synthetic_dataset
