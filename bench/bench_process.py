@@ -162,9 +162,9 @@ def main() -> None:
         emit(name="storage_bytes_per_step", value=round(size / rows, 1), unit="B/step", pixels_only=60 * 120,
              note="whole dataset folder (data/, meta.json, waypoints/, summary.txt)")
         steps = 1_440_000
-        fps2 = rows / t_f2
-        emit(name="projection_40h_processing_time", value=round(steps / fps2 / 3600, 2), unit="h",
-             note=f"1.44M steps at {fps2:.0f} frames/s (2 workers, this machine)")
+        best, how = max((rows / t_f1, "1 worker"), (rows / t_f2, "2 workers"))
+        emit(name="projection_40h_processing_time", value=round(steps / best / 3600, 2), unit="h",
+             note=f"1.44M steps at {best:.0f} frames/s (best measured end to end: {how}; this machine, shared cores)")
         emit(name="projection_40h_disk", value=round(steps * size / rows / 1e9, 2), unit="GB")
     finally:
         if not args.keep:
