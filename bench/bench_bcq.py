@@ -3,8 +3,10 @@
 Figures (one JSON line each):
 - ``bcq_updates_per_s_psi``: GVF-BCQ, 11-dim psi state, 2-dim action, batch 128, hidden 256,
   latent 4, 10 action samples, float32.
-- ``bcq_updates_per_s_psi_bf16_autocast``: the same with bfloat16 autocast on both sides
-  (``BCQLoss(autocast_dtype=torch.bfloat16)``; the baseline step under ``torch.autocast``).
+- ``bcq_updates_per_s_psi_bf16_target``: ours with ``BCQLoss(autocast_dtype=torch.bfloat16)``
+  (the no-grad critic target under bfloat16 autocast, AMX on this CPU); ``ratio`` is against the
+  float32 baseline, ``ratio_same_precision`` against the baseline with its target under the
+  same autocast.
 - ``bcq_updates_per_s_e2e_image``: E2E-BCQ on 1x60x120 uint8 images (+ speed, last action),
   same sizes, the project's Fig. 10 extractor ``gvfrl.modules.ImageStateEncoder`` (paper-sized:
   4 stride-2 convs 32-64-64-128, 4099 features) on both sides.
@@ -164,6 +166,7 @@ class RefVAE(nn.Module):
 
 
 def make_baseline(image: bool, autocast: bool = False):
+    """Reference-style eager BCQ step; ``autocast``: its no-grad target under bfloat16 autocast."""
     actor, critic, vae = RefActor(image), RefCritic(image), RefVAE(image)
     actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
     opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4)
@@ -181,10 +184,6 @@ def make_baseline(image: bool, autocast: bool = False):
         return torch.repeat_interleave(obs, SAMPLES, 0)
 
     def step(td):
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
-            _step(td)
-
-    def _step(td):
         s, a, s2 = get(td), td["action"], get(td["next"])
         r, not_done = td["next", "reward"], (~td["next", "terminated"]).float()
         recon, mean, std = vae(s, a)
@@ -193,7 +192,7 @@ def make_baseline(image: bool, autocast: bool = False):
         opt_v.zero_grad()
         vae_loss.backward()
         opt_v.step()
-        with torch.no_grad():
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
             s2r = rep(s2)
             q1, q2 = critic_t(s2r, actor_t(s2r, vae.decode(s2r)))
             q1, q2 = q1.float(), q2.float()
@@ -229,16 +228,19 @@ def rate(step, td, seconds: float, warmup: int, min_updates: int = 3) -> float:
             return n / dt
 
 
-def measure(image: bool, seconds: float, rounds: int, autocast: bool = False) -> tuple[float, float]:
+def measure(image: bool, seconds: float, rounds: int, autocast: bool = False) -> dict[str, float]:
+    """Best-round updates/s of ours and of the baseline(s), interleaved so all see the same load."""
     torch.manual_seed(0)
     td = make_batch(image)
-    ours, base = make_ours(image, autocast), make_baseline(image, autocast)
+    sides = {"ours": make_ours(image, autocast), "baseline": make_baseline(image)}
+    if autocast:
+        sides["baseline_same_precision"] = make_baseline(image, autocast=True)
     warm, least = (1, 2) if image else (5, 3)
-    r_ours, r_base = [], []
-    for _ in range(rounds):  # interleaved rounds: both sides see the same machine load; best round kept
-        r_base.append(rate(base, td, seconds, warm, least))
-        r_ours.append(rate(ours, td, seconds, warm, least))
-    return max(r_ours), max(r_base)
+    rates: dict[str, list[float]] = {k: [] for k in sides}
+    for _ in range(rounds):
+        for name, step in sides.items():
+            rates[name].append(rate(step, td, seconds, warm, least))
+    return {k: max(v) for k, v in rates.items()}
 
 
 BASELINE_KIND = (
@@ -256,19 +258,23 @@ def main() -> None:
     secs = 1.5 if args.quick else 4.0
     figures = (  # name, image, autocast, timing window (s), rounds
         ("bcq_updates_per_s_psi", False, False, secs, 3),
-        ("bcq_updates_per_s_psi_bf16_autocast", False, True, secs, 3),
+        ("bcq_updates_per_s_psi_bf16_target", False, True, secs, 2),
         ("bcq_updates_per_s_e2e_image", True, False, secs, 1),
     )
     for name, image, autocast, window, rounds in figures:
-        ours, base = measure(image, window, rounds, autocast)
-        print(json.dumps({
-            "name": name, "value": round(ours, 2), "unit": "updates/s", "baseline": round(base, 2),
-            "ratio": round(ours / base, 2), "baseline_kind": BASELINE_KIND,
-            "precision": "bfloat16 autocast on both sides" if autocast else "float32",
-            "config": {"batch": BATCH, "hidden": HIDDEN, "latent": LATENT, "action_samples": SAMPLES,
-                       "obs": "1x60x120 uint8 + speed + last_action, ImageStateEncoder" if image else "psi 11",
-                       "threads": args.threads},
-        }), flush=True)
+        r = measure(image, window, rounds, autocast)
+        line = {
+            "name": name, "value": round(r["ours"], 2), "unit": "updates/s", "baseline": round(r["baseline"], 2),
+            "ratio": round(r["ours"] / r["baseline"], 2), "baseline_kind": BASELINE_KIND,
+            "precision": "ours: bfloat16 autocast target; baseline: float32" if autocast else "float32",
+        }
+        if autocast:
+            line["baseline_same_precision"] = round(r["baseline_same_precision"], 2)
+            line["ratio_same_precision"] = round(r["ours"] / r["baseline_same_precision"], 2)
+        line["config"] = {"batch": BATCH, "hidden": HIDDEN, "latent": LATENT, "action_samples": SAMPLES,
+                          "obs": "1x60x120 uint8 + speed + last_action, ImageStateEncoder" if image else "psi 11",
+                          "threads": args.threads}
+        print(json.dumps(line), flush=True)
 
 
 if __name__ == "__main__":

@@ -430,10 +430,11 @@ def test_bad_inputs_raise_clear_errors():
         loss.make_value_estimator(ValueEstimators.GAE)
 
 
-def test_autocast_bf16_is_close_to_float32():
+@pytest.mark.parametrize("scope", ["target", "all"])
+def test_autocast_bf16_is_close_to_float32(scope):
     loss32, _ = make_loss()
     SoftUpdate(loss32, tau=0.005)
-    loss16, _ = make_loss(autocast_dtype=torch.bfloat16)
+    loss16, _ = make_loss(autocast_dtype=torch.bfloat16, autocast_scope=scope)
     SoftUpdate(loss16, tau=0.005)
     td = make_data()
     torch.manual_seed(4)
@@ -524,11 +525,12 @@ def test_target_value_follows_soft_updates_and_loaded_state():
     torch.testing.assert_close(ours(other), reference(loss))
 
 
-def test_repeated_forwards_equal_repeat_then_forward():
-    """The split-first-layer paths equal the plain forward on repeat_interleave'd states."""
+@pytest.mark.parametrize("state_dim", [S, 40])  # repeat path and split-first-layer path
+def test_repeated_forwards_equal_repeat_then_forward(state_dim):
+    """The *_repeated paths equal the plain forward on repeat_interleave'd states."""
     torch.manual_seed(0)
-    nets = make_bcq_networks(S, LOW, HIGH, hidden=16, latent_dim=2)
-    n, s = 6, torch.randn(4, S)
+    nets = make_bcq_networks(state_dim, LOW, HIGH, hidden=16, latent_dim=2)
+    n, s = 6, torch.randn(4, state_dim)
     rep = s.repeat_interleave(n, 0)
     torch.manual_seed(1)
     dec_rep = nets.vae.decode_repeated(s, n)

@@ -97,19 +97,25 @@ def _mlp(in_dim: int, out_dim: int, hidden: int, depth: int = 2) -> nn.Sequentia
     return nn.Sequential(*layers)
 
 
-def _mlp_repeated(mlp: nn.Sequential, state: torch.Tensor, other: torch.Tensor, n: int) -> torch.Tensor:
-    """``mlp(cat([state.repeat_interleave(n, 0), other], -1))`` without repeating the state.
+#: below this state width, repeating the state is cheaper than the split first layer's extra add
+SPLIT_FIRST_LAYER_MIN_STATE = 32
 
-    The first layer is split as ``W_s s + W_x x + b``: ``W_s s`` is computed once per state and
-    broadcast over its ``n`` rows of ``other`` (rows grouped per state, as ``repeat_interleave``).
-    For E2E-BCQ, where the state is a wide image feature vector, this removes most of the
-    target's work.
+
+def _mlp_repeated(mlp: nn.Sequential, state: torch.Tensor, other: torch.Tensor, n: int) -> torch.Tensor:
+    """``mlp(cat([state.repeat_interleave(n, 0), other], -1))`` without repeating a wide state.
+
+    For states of at least :data:`SPLIT_FIRST_LAYER_MIN_STATE` features the first layer is split
+    as ``W_s s + W_x x + b``: ``W_s s`` is computed once per state and broadcast over its ``n``
+    rows of ``other`` (rows grouped per state, as ``repeat_interleave``). For E2E-BCQ, where the
+    state is a wide image feature vector, this removes most of the target's work.
     """
-    first: nn.Linear = mlp[0]
     s_dim = state.shape[-1]
+    if s_dim < SPLIT_FIRST_LAYER_MIN_STATE:
+        return mlp(torch.cat([state.repeat_interleave(n, 0), other], -1))
+    first: nn.Linear = mlp[0]
     h_state = nn.functional.linear(state, first.weight[:, :s_dim])  # (B, H)
-    h_other = nn.functional.linear(other, first.weight[:, s_dim:], first.bias)  # (B * n, H)
-    h = (h_other.view(state.shape[0], n, -1) + h_state.unsqueeze(1)).view(-1, h_other.shape[-1])
+    h = nn.functional.linear(other, first.weight[:, s_dim:], first.bias)  # (B * n, H)
+    h.view(state.shape[0], n, -1).add_(h_state.unsqueeze(1))
     return mlp[1:](h)
 
 

@@ -88,10 +88,14 @@ class BCQLoss(LossModule):
         reduction (str): ``"mean"`` (default), ``"sum"`` or ``"none"`` (per-transition losses).
         use_prioritized_weights (bool or "auto"): weight the per-transition losses by the
             ``priority_weight`` key when present (TorchRL's convention).
-        autocast_dtype (torch.dtype, optional): run the network forwards (and so their
-            backwards) under ``torch.autocast`` with this dtype (e.g. ``torch.bfloat16``, which
-            uses AMX/tensor cores); parameters, optimizer state and the loss arithmetic stay
-            float32. Default ``None``: plain float32, exact.
+        autocast_dtype (torch.dtype, optional): run network forwards under ``torch.autocast``
+            with this dtype (e.g. ``torch.bfloat16``: AMX on recent CPUs, tensor cores on GPU);
+            parameters, optimizer state and the loss arithmetic stay float32. Default ``None``:
+            plain float32, exact.
+        autocast_scope (str): ``"target"`` (default): only the no-grad critic target (VAE
+            samples, target actor, target critics on ``B * num_action_samples`` rows), where
+            most of the work is and no gradient is affected; ``"all"``: every forward (and so
+            the backwards too).
 
     The discount is set by :meth:`make_value_estimator` (``gamma``, default 0.99); only TD(0) is
     meaningful for BCQ's sampled-max target. Returns a TensorDict with ``loss_vae``,
@@ -167,6 +171,7 @@ class BCQLoss(LossModule):
         reduction: str | None = None,
         use_prioritized_weights: str | bool = "auto",
         autocast_dtype: torch.dtype | None = None,
+        autocast_scope: str = "target",
     ) -> None:
         super().__init__()
         self.reduction = "mean" if reduction is None else reduction
@@ -185,7 +190,10 @@ class BCQLoss(LossModule):
             raise ValueError(f"BCQLoss: extractor_losses entries must be in {_EXTRACTOR_LOSSES}, got {bad}")
         if autocast_dtype not in (None, torch.bfloat16, torch.float16):
             raise ValueError(f"BCQLoss: autocast_dtype must be None, torch.bfloat16 or torch.float16, got {autocast_dtype}")
+        if autocast_scope not in ("target", "all"):
+            raise ValueError(f"BCQLoss: autocast_scope must be 'target' or 'all', got {autocast_scope!r}")
         self.autocast_dtype = autocast_dtype
+        self.autocast_scope = autocast_scope
         self.use_prioritized_weights = use_prioritized_weights
         self.num_action_samples = int(num_action_samples)
         self.lmbda = float(lmbda)
@@ -334,8 +342,8 @@ class BCQLoss(LossModule):
             both = self.feature_extractor(torch.cat([obs, nxt], 0)).get(key)
         return both.chunk(2, 0)
 
-    def _autocast(self, like: torch.Tensor):
-        if self.autocast_dtype is None:
+    def _autocast(self, like: torch.Tensor, scope: str):
+        if self.autocast_dtype is None or self.autocast_scope != scope:
             return contextlib.nullcontext()
         return torch.autocast(device_type=like.device.type, dtype=self.autocast_dtype)
 
@@ -376,7 +384,7 @@ class BCQLoss(LossModule):
                 VAE's clipped prior when absent.
         """
         n = self.num_action_samples
-        with torch.no_grad():
+        with torch.no_grad(), self._autocast(next_state, "target"):
             if next_action is None:
                 next_action = self._decode_prior_repeated(next_state, n)
             next_action = self._on_repeated(self._cached_target_actor, next_state, next_action, n)
@@ -456,7 +464,7 @@ class BCQLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """All three BCQ terms on a batch of transitions, sharing the extractor's features."""
         flat = tensordict.reshape(-1) if tensordict.batch_dims != 1 else tensordict
-        with self._autocast(flat.get(self.tensor_keys.action)):
+        with self._autocast(flat.get(self.tensor_keys.action), "all"):
             out, td_error = self._forward(flat)
         tensordict.set(self.tensor_keys.priority, td_error.reshape(tensordict.batch_size))
         return out
