@@ -150,3 +150,16 @@ def test_corrupt_frame_mid_bag(tmp_path):
     td, _ = open_dataset(tmp_path / "ds")
     assert td.batch_size[0] == meta["bags"][0]["rows"] == 16
     assert set(td["bag_id"].tolist()) == {0}
+
+
+def test_inputs_and_roads_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"inputs: '.*nothing\*\.bag' matches no bag"):
+        process(tmp_path, [tmp_path / "nothing*.bag"])
+    write_synthetic_bag(tmp_path / "x.bag", seconds=1.0, image=small_image_config())
+    from gvfrl.bags.config import RoadSpec
+
+    save_waypoints(tmp_path / "c.csv", circle_waypoints())
+    with pytest.raises(BagError, match=r"x\.bag: no road pattern matches bag 'x'"):
+        process(tmp_path, [tmp_path / "x.bag"], roads=[RoadSpec(pattern="oval_*", waypoints=str(tmp_path / "c.csv"))])
+    with pytest.raises(ValueError, match=r"config field roads\[0\].direction='up'"):
+        process(tmp_path, [tmp_path / "x.bag"], roads=[RoadSpec(waypoints=str(tmp_path / "c.csv"), direction="up")])
