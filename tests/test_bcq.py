@@ -540,3 +540,46 @@ def test_repeated_forwards_equal_repeat_then_forward(state_dim):
     torch.testing.assert_close(nets.actor.forward_repeated(s, a, n), nets.actor(rep, a))
     torch.testing.assert_close(nets.qvalue.forward_repeated(s, a, n), nets.qvalue(rep, a))
     torch.testing.assert_close(nets.qvalue.q1_repeated(s, a, n), nets.qvalue.q1(rep, a))
+
+
+def test_latents_are_sampled_under_torchrl_deterministic_mode():
+    """TorchRL runs *_loss under deterministic exploration: the VAE must still draw z."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    loss, _ = make_loss()
+    td = make_data()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        torch.manual_seed(0)
+        a = loss.vae_loss(td)[1]["recon"]
+        torch.manual_seed(1)
+        b = loss.vae_loss(td)[1]["recon"]
+        torch.manual_seed(0)
+        c = loss.vae_loss(td)[1]["recon"]
+    assert a != b and a == c
+
+
+def test_e2e_with_the_fig10_image_encoder():
+    """Integration with gvfrl.modules.ImageStateEncoder on 1x60x120 Jackal images."""
+    from gvfrl.modules import LIGHT_CHANNELS, ImageStateEncoder
+
+    enc = ImageStateEncoder(60, 120, channels=LIGHT_CHANNELS)
+    extractor = TensorDictModule(enc, in_keys=["pixels", "speed", "last_action"], out_keys=["psi"])
+    torch.manual_seed(0)
+    nets = make_bcq_networks(enc.out_features, LOW, HIGH, hidden=16, latent_dim=2)
+    loss = BCQLoss(nets.actor, nets.qvalue, nets.vae, feature_extractor=extractor, num_action_samples=3)
+    SoftUpdate(loss, tau=0.005)
+    g = torch.Generator().manual_seed(0)
+
+    def obs(b):
+        return {"pixels": torch.randint(0, 256, (b, 1, 60, 120), dtype=torch.uint8, generator=g),
+                "speed": torch.rand(b, 1, generator=g), "last_action": LOW + (HIGH - LOW) * torch.rand(b, 2, generator=g)}
+
+    td = TensorDict({**obs(4), "action": LOW + (HIGH - LOW) * torch.rand(4, 2, generator=g),
+                     "next": {**obs(4), "reward": torch.randn(4, 1, generator=g),
+                              "done": torch.zeros(4, 1, dtype=torch.bool),
+                              "terminated": torch.zeros(4, 1, dtype=torch.bool)}}, [4])
+    assert _grad_owners(loss, "loss_qvalue", td) == {"qvalue_network", "feature_extractor"}
+    assert _grad_owners(loss, "loss_actor", td) == {"actor_network"}
+    policy = BCQPolicy(nets.actor, nets.qvalue, nets.vae, feature_extractor=extractor)
+    action = policy(td.exclude("next", "action", "psi"))["action"]
+    assert action.shape == (4, 2) and ((action >= LOW) & (action <= HIGH)).all()
