@@ -12,7 +12,7 @@
    deleted afterwards; baseline: the same indices gathered through TensorDict indexing of the
    memory-mapped dataset (``dataset[rows]``, ``dataset[rows + 1]``).
 
-Usage: python bench/bench_gvf.py [--quick] [--rows N]
+Usage: python bench/bench_gvf.py [--quick] [--rows N] [--threads T]
 """
 
 from __future__ import annotations
@@ -152,7 +152,7 @@ def fake_batch(seed):
                                 "terminated": torch.zeros(BATCH, 1, dtype=torch.bool)}}, [BATCH])
 
 
-def alternated_rates(steps, seconds, min_rounds=4):
+def alternated_rates(steps, seconds, min_rounds=5):
     """Steps per second of each stepper, from its fastest step over alternated rounds.
 
     The steppers run in turn (A, B, A, B, ...) so that a shared, noisy CPU loads them alike;
@@ -257,7 +257,14 @@ def main():
     parser.add_argument("--rows", type=int, default=500_000, help="replay/dataset size for the sampling bench")
     parser.add_argument("--skip-updates", action="store_true")
     parser.add_argument("--skip-sampling", action="store_true")
+    parser.add_argument(
+        "--threads", type=int, default=1,
+        help="torch intra-op threads (default 1: on a shared 2-core machine two OpenMP threads "
+             "stall at barriers whenever another process takes a core; 0 = torch's default)",
+    )
     args = parser.parse_args()
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
     seconds = 4.0 if args.quick else 8.0
     if not args.skip_updates:
         bench_updates(seconds)
