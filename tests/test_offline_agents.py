@@ -144,3 +144,17 @@ def _conf():
     from hydra import initialize_config_dir
     return initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"),
                                  version_base="1.3")
+
+
+def test_hydra_sections_mirror_trainer_configs():
+    """The Hydra schemas carry exactly the trainers' fields (a new field cannot be missed)."""
+    import dataclasses
+    from gvfrl.agents.offline_config import BCQSection, GVFSection
+    from gvfrl.gvf.trainer import GVFTrainConfig
+    names = lambda c: {f.name for f in dataclasses.fields(c)}  # noqa: E731
+    assert names(GVFSection) == names(GVFTrainConfig) - {"seed"}
+    assert names(BCQSection) == names(BCQTrainConfig) - {"seed"}
+    for sec, full in ((GVFSection(), GVFTrainConfig()), (BCQSection(), BCQTrainConfig())):
+        for n in names(type(sec)):
+            assert list(getattr(sec, n)) == list(getattr(full, n)) if isinstance(
+                getattr(sec, n), list) else getattr(sec, n) == getattr(full, n), n

@@ -44,6 +44,7 @@ class GVFSection:
     image_hw: list = field(default_factory=lambda: [60, 120])
     log_every: int = 100
     checkpoint_every: int = 10_000
+    history_size: int = 10_000
 
 
 @dataclass
