@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 from torch import nn
@@ -21,6 +22,8 @@ from gvfrl.objectives import BCQLoss
 GOOD_FRACTION = 0.3
 EPISODES, STEPS = 30, 200
 UPDATES, BATCH = 3000, 128
+
+pytestmark = pytest.mark.filterwarnings("error")
 
 
 def swing_up_controller(obs: np.ndarray) -> float:

@@ -10,6 +10,8 @@ from gvfrl.control import MPCController, ReferencePath, noisy_pose, thin_waypoin
 
 DT = 0.1
 
+pytestmark = pytest.mark.filterwarnings("error")
+
 
 def circle(radius=1.5, n=2000, cw=False):
     th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
