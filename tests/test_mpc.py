@@ -109,3 +109,20 @@ def test_bad_arguments_raise():
         MPCController(circle(), target_speed=0.9)
     with pytest.raises(ValueError, match="pose"):
         MPCController(circle()).solve([0.0, float("nan"), 0.0])
+
+
+def test_figure_eight_crossing_keeps_progress_and_tracks():
+    """On a figure-8 the windowed projection must not jump to the other branch at the crossing."""
+    t = np.linspace(0.0, 2 * np.pi, 3000, endpoint=False)
+    a = 2.5
+    mpc = MPCController(np.column_stack([a * np.sin(t), a * np.sin(t) * np.cos(t)]))
+    length = mpc.path.length
+    pose = (0.0, 0.0, math.atan2(1.0, 1.0))  # at the crossing, along the path
+    progress, errors = [], []
+    for _ in range(int(1.2 * length / (0.4 * DT))):  # 1.2 laps: the crossing is passed 3 times
+        pose = unicycle_step(pose, mpc(pose))
+        progress.append(mpc._s)
+        errors.append(np.min(np.hypot(*(mpc.path.xy - np.array(pose[:2])).T)))
+    ds = np.diff(np.unwrap(np.array(progress) / length * 2 * np.pi)) * length / (2 * np.pi)
+    assert ds.min() > 0.02 and ds.max() < 0.06  # ~0.04 m per step, never a jump
+    assert max(errors) < 0.02
