@@ -126,3 +126,11 @@ def test_figure_eight_crossing_keeps_progress_and_tracks():
     ds = np.diff(np.unwrap(np.array(progress) / length * 2 * np.pi)) * length / (2 * np.pi)
     assert ds.min() > 0.02 and ds.max() < 0.06  # ~0.04 m per step, never a jump
     assert max(errors) < 0.02
+
+
+def test_two_point_open_path_is_a_segment():
+    path = ReferencePath(np.array([[0.0, 0.0], [2.0, 0.0]]), closed=False)
+    assert path.length == pytest.approx(2.0)
+    np.testing.assert_allclose(path.position(0.5), [0.5, 0.0])
+    assert path.heading(1.0) == pytest.approx(0.0)
+    assert path.project(np.array([1.234, 0.3])) == pytest.approx(1.234, abs=0.005)

@@ -70,13 +70,13 @@ class ReferencePath:
             raise ValueError("mpc: repeated consecutive waypoints after thinning")
         s = np.concatenate([[0.0], np.cumsum(seg)])
         self.closed, self.length = closed, float(s[-1])
+        self._line = pts
         if closed:
             self._spline = CubicSpline(s, pts, bc_type="periodic")
         elif pts.shape[0] >= 3:
             self._spline = CubicSpline(s, pts, bc_type="natural")
-        else:
-            self._spline = CubicSpline(s, pts, bc_type="not-a-knot") if pts.shape[0] > 2 else None
-            self._line = pts
+        else:  # two points: a straight segment
+            self._spline = None
         n = max(int(math.ceil(self.length / resolution)), 8)
         self.s = np.linspace(0.0, self.length, n, endpoint=not closed)
         self.xy = self.position(self.s)
