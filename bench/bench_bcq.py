@@ -18,7 +18,9 @@ actor, critic and VAE networks with their own optimizers (plain ``torch.optim.Ad
 forwards and backwards per term, the state repeated before the networks in the target (so with
 images every network runs its own CNN on the 10x repeated batch, as d3rlpy's BCQ does), and a
 per-parameter Python loop for the soft target update. d3rlpy's per-transition Python replay
-sampling is left out. Both sides use the same batch, sizes and 2 torch threads.
+sampling is left out. Both sides use the same batch, sizes and torch threads (``--threads``,
+default 1 as bench_gvf: with 2 threads on the shared, busy 2-core machine both sides slowed
+down ~7-25x and the figures were noise).
 
 Run: ``python bench/bench_bcq.py [--quick]``; about a minute on an idle 2-core CPU (the image
 baseline alone takes a few seconds per update).
@@ -252,7 +254,8 @@ BASELINE_KIND = (
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter timing windows")
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default 1: on the shared 2-core machine 2 threads oversubscribe)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     secs = 1.5 if args.quick else 4.0
