@@ -4,20 +4,20 @@
 # three test roads and their damaged variants, both speeds and directions.
 out: outputs/results
 train_roads: [circle, rectangle, triangle, kidney, serpent, figure8]
-seconds_per_bag: 120.0
+seconds_per_bag: 60.0
 train_overrides:
-  - algo.gvf.capacity=100000
+  - algo.gvf.capacity=50000
   - algo.gvf.warmup=5000
-  - algo.gvf.total_updates=15000
+  - algo.gvf.total_updates=10000
   - algo.gvf.batch_size=64
   - algo.gvf.light=true
   - algo.gvf.checkpoint_every=2500
   - algo.gvf.log_every=100
-  - algo.bcq.total_updates=15000
+  - algo.bcq.total_updates=10000
   - algo.bcq.checkpoint_every=2500
   - algo.bcq.log_every=100
 e2e_overrides:
-  - algo.bcq.total_updates=30000
+  - algo.bcq.total_updates=20000
   - algo.bcq.batch_size=64
   - algo.bcq.light=true
   - algo.bcq.checkpoint_every=2500
