@@ -5,7 +5,8 @@ defaults:
   - _self_
 label: MPC
 speed: null          # m/s reference; null = the run's max speed
-options: {}          # keyword arguments of the MPC controller
+options:             # keyword arguments of gvfrl.control.mpc.MPCController
+  max_yaw_rate: 3.0  # rad/s, the simulated Jackal's yaw-rate limit (JackalParams.max_yaw_rate)
 localization:        # "repeatable to within roughly 5 cm" (appendix); the split is a choice
   enabled: true
   bias_std: 0.04     # m, slowly varying bias (Gauss-Markov, stationary std)
