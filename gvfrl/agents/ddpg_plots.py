@@ -61,10 +61,15 @@ def _read_scalar(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(steps), np.asarray(values)
 
 
-def load_runs(root) -> dict[str, list[dict]]:
-    """``{name: [run, ...]}``; a run is ``{"dir", "seed", "scalars": {name: (steps, values)}}``."""
+def load_runs(root, finished_only: bool = False) -> dict[str, list[dict]]:
+    """``{name: [run, ...]}``; a run is ``{"dir", "seed", "scalars": {name: (steps, values)}}``.
+
+    ``finished_only`` skips runs without ``summary.json`` (still training or killed).
+    """
     runs: dict[str, list[dict]] = defaultdict(list)
     for d in find_runs(root):
+        if finished_only and not (d / "summary.json").exists():
+            continue
         info_path = d / "run_info.json"
         info = json.loads(info_path.read_text()) if info_path.exists() else {"name": d.name, "seed": 0}
         scalars = {p.stem: _read_scalar(p) for p in sorted((d / "ddpg" / "scalars").glob("*.csv"))}
@@ -98,15 +103,15 @@ def _roads(runs_by_name: dict) -> list[str]:
     return sorted(roads) + ["mean"]
 
 
-def plot_multirun(multirun_dir, out_dir=None) -> list[Path]:
+def plot_multirun(multirun_dir, out_dir=None, finished_only: bool = False) -> list[Path]:
     """Mean +- std curves over seeds for every figure of :data:`FIGURES`; returns the files.
 
     Writes ``<out_dir>/<figure>.png`` (one panel per test track for the eval figures, plus
     their mean) and ``<out_dir>/final_table.md`` (last evaluation, mean +- std over seeds).
-    ``out_dir`` defaults to ``multirun_dir``.
+    ``out_dir`` defaults to ``multirun_dir``; ``finished_only`` ignores unfinished runs.
     """
     plt = _plt()
-    runs_by_name = load_runs(multirun_dir)
+    runs_by_name = load_runs(multirun_dir, finished_only)
     if not runs_by_name:
         raise FileNotFoundError(f"plot_multirun: no run directory (ddpg/scalars) under {multirun_dir}")
     out = Path(out_dir) if out_dir is not None else Path(multirun_dir)
