@@ -75,11 +75,18 @@ def train_gvf(cfg, ds, out: Path):
     from .agents.offline_config import gvf_train_config
     from .gvf.trainer import GVFTrainer
     gcfg = gvf_train_config(cfg.algo.gvf, cfg.seed)
+    hw = list(ds.get("pixels").shape[-2:])
+    if hw != list(gcfg.image_hw):
+        raise ValueError(f"algo.gvf.image_hw={list(gcfg.image_hw)} but the dataset's images are "
+                         f"{hw[0]}x{hw[1]} ({cfg.dataset}): set algo.gvf.image_hw={hw}")
     gdir = out / "gvf"
     trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir)
     if cfg.resume:
         trainer.resume()
-    if not _done(gdir):
+    elif (gdir / "checkpoint.pt").exists():
+        raise FileExistsError(f"{gdir}: a GVF run is there; use resume=true to continue it or "
+                              "another out_dir")
+    if not (_done(gdir) and trainer.step >= gcfg.total_updates):
         t0 = time.time()
         _train_with_progress(trainer, gcfg.total_updates, "gvf", cfg.progress)
         hist = trainer.history[-min(len(trainer.history), 100):]
@@ -135,8 +142,12 @@ def run_offline(cfg, out: Path) -> dict:
         spec = {"image_hw": list(ds.get("pixels").shape[-2:])}
     if cfg.resume:
         trainer.resume()
+    elif (out / "bcq" / "checkpoint.pt").exists():
+        raise FileExistsError(f"{out / 'bcq'}: a BCQ run is there; use resume=true to continue "
+                              "it or another out_dir")
     t0 = time.time()
     _train_with_progress(trainer, bcfg.total_updates, "bcq", cfg.progress)
+    spec["policy_samples"] = int(cfg.algo.policy_samples)
     save_policy(out / "policy.pt", name, trainer, predictor if name == "gvf_bcq" else None, spec)
     summary["bcq"] = {"updates": trainer.step, "seconds": time.time() - t0}
     return summary

@@ -192,3 +192,21 @@ def test_saved_gvf_bcq_policy_drives_in_the_runner(tmp_path):
     assert np.all((a.trace["cmd_speed"] >= 0.1 - 1e-6) & (a.trace["cmd_speed"] <= 0.6 + 1e-6))
     np.testing.assert_allclose(a.trace["target_speed"],
                                np.minimum(a.trace["cmd_speed"], 0.25), rtol=1e-6)
+
+
+def test_mpc_calibrated_for_the_test_carpet_slip():
+    """On carpet_b (22% yaw slip) the MPC's gain is scaled by 1 - slip, and with the true pose
+    it tracks the rounded rectangle's centre closely (a gross model error would not)."""
+    from gvfrl.evaluation.runner import RunSpec, run_one
+    env = JackalLaneEnv(road="rectangle_round", max_speed=0.4, time_limit=5)
+    pol = MPCPolicy(None, options={"max_yaw_rate": 3.0})
+    env.reset(seed=0)
+    pol.reset(env)
+    keep = 1.0 - env.sim.world.surface.yaw_slip
+    assert pol.controller.yaw_rate_per_steer == pytest.approx(2.0 * keep)
+    assert pol.controller.max_yaw_rate == pytest.approx(3.0 * keep)
+    from gvfrl.evaluation.config import LocalizationNoiseConfig
+    cfg = _cfg(MPCPolicyConfig(localization=LocalizationNoiseConfig(enabled=False)))
+    res = run_one(cfg, RunSpec("MPC", "rectangle_round", "cw", 0.4, 40.0))
+    assert not res.metrics.left_lane
+    assert res.metrics.avg_abs_alpha < 0.1 and res.metrics.near_out_of_lane == 0.0

@@ -5,6 +5,7 @@ defaults:
   - _self_
 label: MPC
 speed: null          # m/s reference; null = the run's max speed
+calibrate_slip: true # the unicycle model is identified on the floor (gain x (1 - yaw slip))
 options:             # keyword arguments of gvfrl.control.mpc.MPCController
   max_yaw_rate: 3.0  # rad/s, the simulated Jackal's yaw-rate limit (JackalParams.max_yaw_rate)
 localization:        # "repeatable to within roughly 5 cm" (appendix); the split is a choice

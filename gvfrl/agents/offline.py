@@ -30,7 +30,8 @@ from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
 from ..data.replay import OfflineReplay
-from ..gvf.trainer import NonFiniteLossError, _rng_state, _set_rng_state, make_adam
+from ..gvf.trainer import (NonFiniteLossError, _rng_state, _set_rng_state, _truncate_csv_logs,
+                           make_adam)
 from ..modules.networks import (LIGHT_CHANNELS, PAPER_CHANNELS, ImageStateEncoder,
                                 PredictiveRepresentation)
 from ..objectives.bcq import BCQLoss
@@ -271,6 +272,11 @@ class BCQTrainer:
         if path is None or not path.exists():
             return False
         self.load_state_dict(torch.load(path, weights_only=False))
+        if self.logger is not None:  # rows a killed run logged after its last checkpoint
+            for fd in getattr(self.logger.experiment, "files", {}).values():
+                fd.close()
+            self.logger.experiment.files = {}
+            _truncate_csv_logs(self.out_dir / "bcq" / "scalars", self.step)
         return True
 
     def policy(self, num_samples: int | None = None) -> BCQPolicy:
@@ -325,7 +331,7 @@ def load_policy(path, num_samples: int | None = None):
     nets.qvalue.load_state_dict(st["qvalue"])
     nets.vae.load_state_dict(st["vae"])
     pol = BCQPolicy(nets.actor, nets.qvalue, nets.vae,
-                    num_samples=num_samples or cfg.num_action_samples,
+                    num_samples=num_samples or spec.get("policy_samples") or cfg.num_action_samples,
                     state_key="psi" if extractor is None else "features",
                     feature_extractor=extractor)
     if predictor is not None:

@@ -138,7 +138,10 @@ def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec]) -> BagPlan:
             decode_frame(msg, s.camera_type, cfg.image)
         except ValueError as err:
             raise BagError(path, f"camera frame: {err}", topic=cfg.bags.camera.topic, time=t) from None
-    direction = spec.direction
+    direction = {"ccw": "forward", "cw": "reverse"}.get(spec.direction, spec.direction)
+    if direction not in ("auto", "forward", "reverse"):
+        raise BagError(path, f"road direction {spec.direction!r} must be auto, forward (ccw) or "
+                       "reverse (cw)")
     if direction == "auto":
         direction = driving_direction(road, sync.x, sync.y, sync.yaw)
     if direction == "reverse":

@@ -82,6 +82,7 @@ class MPCPolicyConfig:
     label: str = "MPC"
     speed: Optional[float] = None
     options: dict = field(default_factory=dict)
+    calibrate_slip: bool = True  # the model knows the floor's yaw slip (a choice)
     localization: LocalizationNoiseConfig = field(default_factory=LocalizationNoiseConfig)
 
 

@@ -146,11 +146,16 @@ class MPCPolicy:
         factory: builds the controller as ``factory(waypoints, speed, **options)``; the
             controller maps a pose array (x, y, yaw) to ``[steer, target speed]`` when called
             and may have ``reset()``. None = :class:`gvfrl.control.mpc.MPCController`.
+        calibrate_slip: scale the model's steering -> yaw-rate gain (and yaw-rate limit) by
+            the floor's ``1 - yaw_slip``, as a model identified on that carpet would (a
+            choice: a strong baseline; False = the nominal 2.0 rad/s per rad).
     """
 
     def __init__(self, noise: LocalizationNoise | None = None, speed: float | None = None,
-                 options: dict | None = None, factory: Callable | None = None):
+                 options: dict | None = None, factory: Callable | None = None,
+                 calibrate_slip: bool = True):
         self.noise, self.speed = noise, speed
+        self.calibrate_slip = calibrate_slip
         self.options = dict(options or {})
         self.factory = factory
         self.controller = None
@@ -158,7 +163,15 @@ class MPCPolicy:
     def reset(self, env) -> None:
         factory = self.factory if self.factory is not None else mpc_controller
         speed = float(env.max_speed if self.speed is None else self.speed)
-        self.controller = factory(np.asarray(env.road.points), speed, **self.options)
+        options = dict(self.options)
+        if self.calibrate_slip and self.factory is None:
+            # the MPC's unicycle model is identified on the floor it drives: the simulated
+            # Jackal loses ``yaw_slip`` of the commanded yaw rate (gvfrl.sim.vehicles)
+            keep = 1.0 - env.sim.world.surface.yaw_slip
+            options["yaw_rate_per_steer"] = options.get("yaw_rate_per_steer", 2.0) * keep
+            if "max_yaw_rate" in options:
+                options["max_yaw_rate"] = options["max_yaw_rate"] * keep
+        self.controller = factory(np.asarray(env.road.points), speed, **options)
         if callable(getattr(self.controller, "reset", None)):
             self.controller.reset()
         if self.noise is not None:
@@ -287,7 +300,8 @@ def _build_mpc(pcfg, env, seed: int) -> DrivingPolicy:
     options = pcfg.options
     options = (OmegaConf.to_container(options, resolve=True) if OmegaConf.is_config(options)
                else dict(options))
-    return MPCPolicy(noise, pcfg.speed, options)
+    return MPCPolicy(noise, pcfg.speed, options, calibrate_slip=pcfg.get("calibrate_slip", True)
+                     if hasattr(pcfg, "get") else getattr(pcfg, "calibrate_slip", True))
 
 
 def load_checkpoint_module(path: str, loader: str | None, env, device: str,

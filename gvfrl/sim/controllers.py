@@ -132,7 +132,7 @@ class RandomWalkController:
             self._advance()
             tx, ty = self.target
         steer = _wrap(math.atan2(ty - y, tx - x) - yaw)
-        v = max(0.2, min(0.5, self.v))
+        v = max(self.speed_min, min(self.speed_max, self.v))
         return np.array([max(-HALF_PI, min(HALF_PI, steer)), v], np.float32)
 
 
