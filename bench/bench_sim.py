@@ -37,15 +37,15 @@ def steps_per_second(env, policy, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def ours(world: str, n: int) -> float:
+def ours(world: str, n: int, supersample: int = 2) -> float:
     import gymnasium as gym
     import gvfrl.envs  # noqa: F401
     from gvfrl.sim.controllers import CarPurePursuit, PurePursuit
     if world == "jackal":
-        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round")
+        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", supersample=supersample)
         ctrl = PurePursuit(env.unwrapped.road.points, speed=0.4)
     else:
-        env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"])
+        env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"], supersample=supersample)
         ctrl = CarPurePursuit(env.unwrapped.sim.road.points)
     env.reset(seed=0)
     return steps_per_second(env, lambda o, i: ctrl.act(*i["pose"]), n)
@@ -86,10 +86,10 @@ def main():
         base = highway(max(args.steps // 10, 100))
     except ImportError:
         base = None
-    for world in ("jackal", "torcs"):
-        v = ours(world, args.steps)
-        rec = dict(name=f"env_steps_per_s_{world}", value=round(v, 1), unit="steps/s",
-                   target=5000)
+    for world, ss in (("jackal", 2), ("torcs", 2), ("jackal", 1), ("torcs", 1)):
+        v = ours(world, args.steps, ss)
+        rec = dict(name=f"env_steps_per_s_{world}" + ("" if ss == 2 else "_supersample1"),
+                   value=round(v, 1), unit="steps/s", target=5000, supersample=ss)
         if base:
             rec.update(baseline=round(base, 1), baseline_name="highway-env lane-keeping-v0 "
                        "84x84 gray", ratio=round(v / base, 2))

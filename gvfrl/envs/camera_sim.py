@@ -194,8 +194,18 @@ class CameraSim:
         """The policy observation (h, w) uint8 gray, rendered directly at its final size."""
         x, y, yaw = self.pose
         A = self._shake_affine()
-        xy = None if A is None else self._policy_grid.shaken(A)
-        img = self._gray.render(self._policy_grid, x, y, yaw, xy)
+        grid = self._policy_grid
+        if A is None:
+            img = self._gray.render(grid, x, y, yaw)
+        else:
+            # render the grid with its margin, warp it by the shake in sample coordinates (the
+            # sensor frame's warp, resampled at the policy's sample spacing), keep the inside
+            full = self._gray.render(grid, x, y, yaw, grid.xy_full)
+            full = cv2.warpAffine(full, grid.sample_affine(A), (full.shape[1], full.shape[0]),
+                                  flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_REPLICATE)
+            m = grid.margin
+            img = full[m:full.shape[0] - m, m:full.shape[1] - m]
         if self.supersample > 1:
             img = cv2.resize(img, (self.out_w, self.out_h), interpolation=cv2.INTER_AREA)
         return self._finish(img, to_policy=True)

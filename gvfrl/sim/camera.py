@@ -121,7 +121,7 @@ class PixelGrid:
         us, vs = np.asarray(us, np.float64), np.asarray(vs, np.float64)
         self.margin = int(margin)
         if margin:
-            # extra samples around the grid (same spacing) so that a shaken grid can be
+            # extra samples around the grid (same spacing) so that a shaken image can be
             # resampled from it; ``xy`` is the inner part, ``xy_full`` the whole
             du, dv = us[1] - us[0], vs[1] - vs[0]
             k = np.arange(1, margin + 1)
@@ -151,21 +151,14 @@ class PixelGrid:
         self.valid = valid[inner]
         self.shape = self.xy.shape[:2]
 
-    def shaken(self, A: np.ndarray) -> np.ndarray:
-        """Ground points seen by the grid when the sensor image is warped by the inverse
-        affine ``A`` (sensor px -> sensor px, as ``cv2.warpAffine(..., WARP_INVERSE_MAP)``):
-        each sample at sensor position u sees what the unshaken camera sees at ``A u``.
-        Resampled from the grid's margin (needs ``margin`` > 0)."""
+    def sample_affine(self, A: np.ndarray) -> np.ndarray:
+        """A sensor-pixel affine ``A`` (inverse map, sensor px -> sensor px) expressed in the
+        full grid's sample indices (margin included): for warping an image rendered from
+        ``xy_full`` as the sensor frame is warped."""
         S = np.array([[self.du, 0, self.u0], [0, self.dv, self.v0], [0, 0, 1.0]])
         Si = np.array([[1 / self.du, 0, -self.u0 / self.du], [0, 1 / self.dv, -self.v0 / self.dv],
                        [0, 0, 1.0]])
-        m = self.margin
-        # inner sample (i, j) sits at full-grid index (i + m, j + m)
-        Sm = np.array([[1, 0, m], [0, 1, m], [0, 0, 1.0]])
-        As = (Si @ np.vstack([A, [0, 0, 1.0]]) @ S @ Sm)[:2]
-        h, w = self.shape
-        return cv2.warpAffine(self.xy_full, As, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_REPLICATE)
+        return (Si @ np.vstack([A, [0, 0, 1.0]]) @ S)[:2]
 
     @classmethod
     def sensor(cls, cam: CameraModel) -> "PixelGrid":
