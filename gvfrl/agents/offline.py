@@ -230,7 +230,7 @@ class BCQTrainer:
                 self.logger.log_scalar(k, v, self.step)
         return rec
 
-    def train(self, n_updates: int | None = None, progress: bool = True) -> list[dict]:
+    def train(self, n_updates: int | None = None, progress: bool = False) -> list[dict]:
         cfg = self.config
         end = cfg.total_updates if n_updates is None else self.step + n_updates
         hist = []
