@@ -144,3 +144,15 @@ def test_evaluate_app_end_to_end(tmp_path):
                           f"out_dir={out}", f"hydra.run.dir={tmp_path / 'hydra'}"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert bad.returncode != 0 and "grid.roads" in bad.stderr and "moon" in bad.stderr
+
+
+def test_method_summary_table_means_and_stops():
+    from gvfrl.evaluation.tables import method_summary_table
+    base = dict(method="GVF-BCQ", max_speed=0.4, damaged=False, avg_abs_alpha=0.1,
+                near_out_of_lane=0.0, jerk1_steer=0.02)
+    rows = [dict(base, reward_per_s=2.0, left_lane=False),
+            dict(base, reward_per_s=3.0, left_lane=True, avg_abs_alpha=0.3, near_out_of_lane=0.1),
+            dict(base, damaged=True, reward_per_s=1.0, left_lane=False)]
+    lines = method_summary_table(rows).splitlines()
+    assert lines[2] == "| GVF-BCQ | 0.4 | intact | 2 | 1 | 2.500 | 0.200 | 5.0% | 0.0200 |"
+    assert lines[3] == "| GVF-BCQ | 0.4 | damaged | 1 | 0 | 1.000 | 0.100 | 0.0% | 0.0200 |"

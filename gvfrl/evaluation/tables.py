@@ -16,7 +16,7 @@ lane), which the paper reports in its text.
 
 from __future__ import annotations
 
-__all__ = ["PERFORMANCE_COLUMNS", "JERK_COLUMNS", "shape_name", "order_rows",
+__all__ = ["PERFORMANCE_COLUMNS", "JERK_COLUMNS", "shape_name", "order_rows", "method_summary_table",
            "performance_table", "jerk_table", "emergency_table", "markdown_report"]
 
 #: (header, summary key, format) in the paper's order.
@@ -105,6 +105,26 @@ def emergency_table(rows: list[dict], methods: list[str] | None = None) -> str:
     return "\n".join(lines)
 
 
+def method_summary_table(rows: list[dict]) -> str:
+    """One line per method x max speed x lane markings: runs, emergency stops, and the means of
+    reward per second, |alpha|, near out of lane and first-order steering jerk over the runs
+    (each run weighted equally; a stopped run's metrics cover the steps it drove)."""
+    groups: dict = {}
+    for r in rows:
+        key = (r["method"], float(r["max_speed"]), bool(r["damaged"]))
+        groups.setdefault(key, []).append(r)
+    lines = ["| Method | Max speed (m/s) | Lane markings | Runs | Emergency stops | "
+             "Reward per second | Average off-center | Out of lane | First order steering jerk |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for (method, speed, damaged), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], -kv[0][1], kv[0][2])):
+        mean = lambda k: sum(float(r[k]) for r in rs) / len(rs)  # noqa: E731
+        stops = sum(bool(r["left_lane"]) for r in rs)
+        lines.append(f"| {method} | {speed:g} | {'damaged' if damaged else 'intact'} | {len(rs)} | "
+                     f"{stops} | {mean('reward_per_s'):.3f} | {mean('avg_abs_alpha'):.3f} | "
+                     f"{100 * mean('near_out_of_lane'):.1f}% | {mean('jerk1_steer'):.4f} |")
+    return "\n".join(lines)
+
+
 def markdown_report(rows: list[dict], methods: list[str] | None = None,
                     title: str = "Closed-loop evaluation") -> str:
     """The full Markdown document: performance, jerk and emergency-stop tables."""
@@ -113,6 +133,8 @@ def markdown_report(rows: list[dict], methods: list[str] | None = None,
         f"# {title}",
         f"{len(rows)} runs; run durations (s): {', '.join(f'{d:g}' for d in durations)}. "
         "Out of lane = fraction of steps with |alpha| > 0.75 (near out of lane).",
+        "## Summary per method",
+        method_summary_table(rows),
         "## Performance (layout of Tables IV, VI, VIII)",
         performance_table(rows, methods),
         "## Jerk (layout of Tables V, VII, IX)",
