@@ -98,10 +98,13 @@ def safe_name(name: str) -> str:
 
 
 def buffer_full_step(scalars: dict) -> float | None:
-    """The first step at which a ``buffer``-size scalar reaches its largest value, if any."""
+    """The first step at which a ``buffer``-size scalar reaches its largest value and then
+    stays there (the buffer is full), if any; a buffer still growing at the last log is not."""
     for name, (steps, values) in scalars.items():
         if "buffer" in name.lower() and len(values) > 1 and values.max() > values.min():
-            return float(steps[int(np.argmax(values >= values.max()))])
+            first = int(np.argmax(values >= values.max()))
+            if first < len(values) - 1:
+                return float(steps[first])
     return None
 
 
