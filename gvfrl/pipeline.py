@@ -152,7 +152,7 @@ def _combine(out: Path, rows: list[dict]) -> Path:
     for method_dir in (out / "eval").iterdir():
         for f in sorted((method_dir / "runs").glob("*.csv")) if method_dir.name != "combined" else []:
             traces[f.stem] = read_trace_csv(f)
-    report = write_report(comb, rows, title="gvfrl demo: closed-loop evaluation")
+    report = write_report(comb, rows, title=f"gvfrl pipeline ({out.name}): closed-loop evaluation")
     plot_evaluation(None, rows, out_dir=comb, traces=traces, trajectories=False)
     shutil.copy(report, out / "results.md")
     return out / "results.md"
