@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import hydra
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig
 
 from .config import register_configs as _register_env_configs
 

@@ -171,7 +171,7 @@ def test_random_walk_controller_bounds_and_progress():
     obs, info = env.reset(seed=5)
     ctrl = RandomWalkController(env.road.points, np.random.default_rng(5))
     ctrl.reset(*info["pose"][:2])
-    speeds, eps = [], []
+    eps = []
     for _ in range(600):
         a = ctrl.act(*info["pose"])
         assert -math.pi / 2 <= a[0] <= math.pi / 2 and 0.2 <= a[1] <= 0.5

@@ -55,6 +55,7 @@ from ..data.replay import TransitionReplay
 from ..gvf.policies import LastActionGaussian, UniformBox
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
+from ..training_utils import make_adam, rng_state, set_rng_state, truncate_csv_logs
 from .ddpg_config import DDPGAlgoConfig, check_algo_config, register_configs
 from .ddpg_networks import make_actor_critic, make_gvf_modules, psi_from_phi
 from .online import (
@@ -73,17 +74,6 @@ IMAGE_HW = (64, 128)
 #: Keys stored per transition in the replay buffer (root and "next").
 ROOT_KEYS = ("pixels", "speed", "last_action", "action", "lowdim", "psi")
 NEXT_KEYS = ("pixels", "speed", "last_action", "lowdim", "cumulant", "reward", "done", "terminated", "truncated")
-
-
-def make_adam(params, lr: float, fused: bool) -> torch.optim.Adam:
-    """Adam with fused kernels when asked (falls back to foreach), else the plain for-loop Adam."""
-    params = list(params)
-    if fused:
-        try:
-            return torch.optim.Adam(params, lr=lr, fused=True)
-        except (RuntimeError, TypeError):
-            return torch.optim.Adam(params, lr=lr, foreach=True)
-    return torch.optim.Adam(params, lr=lr, foreach=False)
 
 
 class OnlineDDPGAgent(torch.nn.Module):
@@ -221,27 +211,6 @@ class OnlineDDPGAgent(torch.nn.Module):
 
 
 # --------------------------------------------------------------------- helpers
-def _rng_state() -> dict:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-
-
-def _set_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-
-
-def _truncate_csv(scalars_dir: Path, last_step: int) -> None:
-    """Drops CSV rows logged after ``last_step`` (by a run killed after its checkpoint)."""
-    if not scalars_dir.is_dir():
-        return
-    for path in scalars_dir.glob("*.csv"):
-        with open(path, newline="") as f:
-            rows = [r for r in csv.reader(f) if r and int(float(r[0])) <= last_step]
-        with open(path, "w", newline="") as f:
-            csv.writer(f).writerows(rows)
-
-
 def _select_transition(td: TensorDictBase) -> TensorDictBase:
     root = [k for k in ROOT_KEYS if k in td.keys()]
     nxt = [("next", k) for k in NEXT_KEYS if k in td.get("next").keys()]
@@ -412,7 +381,7 @@ class OnlineDDPGTrainer:
             "env": pickle.dumps(unwrapped_env(self.env)),
             "carrier": self.collector._carrier.clone(),
             "collector": {"frames": self.collector._frames, "iter": self.collector._iter},
-            "rng": _rng_state(),
+            "rng": rng_state(),
             "replay": self.replay.state_dict() if self.cfg.checkpoint_replay else None,
         }
         return state
@@ -431,7 +400,7 @@ class OnlineDDPGTrainer:
         self.collector = self._make_collector(self.cfg.total_frames - self.frames)
         unwrapped_env(self.env).__dict__.update(pickle.loads(state["env"]).__dict__)
         self.collector._carrier.update(state["carrier"])
-        _set_rng_state(state["rng"])
+        set_rng_state(state["rng"])
 
     def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
         """Writes ``<out_dir>/<name>`` atomically and flushes the CSV logs."""
@@ -451,7 +420,7 @@ class OnlineDDPGTrainer:
         for fd in getattr(self.logger.experiment, "files", {}).values():
             fd.close()
         self.logger.experiment.files = {}
-        _truncate_csv(self.scalars_dir, self.frames)
+        truncate_csv_logs(self.scalars_dir, self.frames)
         return True
 
     def close(self) -> None:

@@ -30,8 +30,8 @@ from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
 from ..data.replay import OfflineReplay
-from ..gvf.trainer import (NonFiniteLossError, _rng_state, _set_rng_state, _truncate_csv_logs,
-                           make_adam)
+from ..gvf.trainer import NonFiniteLossError
+from ..training_utils import make_adam, rng_state, set_rng_state, truncate_csv_logs
 from ..modules.networks import (LIGHT_CHANNELS, PAPER_CHANNELS, ImageStateEncoder,
                                 PredictiveRepresentation)
 from ..objectives.bcq import BCQLoss
@@ -248,14 +248,14 @@ class BCQTrainer:
     def state_dict(self) -> dict:
         return {"config": dataclasses.asdict(self.config), "step": self.step,
                 "loss": self.loss.state_dict(), "optim": self.optim.state_dict(),
-                "sampler_rng": self.sampler.generator.get_state(), "rng": _rng_state()}
+                "sampler_rng": self.sampler.generator.get_state(), "rng": rng_state()}
 
     def load_state_dict(self, state: dict) -> None:
         self.step = int(state["step"])
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
         self.sampler.generator.set_state(state["sampler_rng"])
-        _set_rng_state(state["rng"])
+        set_rng_state(state["rng"])
 
     def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
         if self.logger is not None:
@@ -276,7 +276,7 @@ class BCQTrainer:
             for fd in getattr(self.logger.experiment, "files", {}).values():
                 fd.close()
             self.logger.experiment.files = {}
-            _truncate_csv_logs(self.out_dir / "bcq" / "scalars", self.step)
+            truncate_csv_logs(self.out_dir / "bcq" / "scalars", self.step)
         return True
 
     def policy(self, num_samples: int | None = None) -> BCQPolicy:

@@ -23,7 +23,6 @@ dataclass :class:`GVFTrainConfig`.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import os
@@ -46,6 +45,8 @@ from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
 from .feeders import OfflineFeeder
 from .policies import LastActionGaussian, UniformBox
+from ..training_utils import make_adam, rng_state as _rng_state, set_rng_state as _set_rng_state
+from ..training_utils import truncate_csv_logs as _truncate_csv_logs
 
 __all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
 
@@ -139,38 +140,6 @@ class GVFTrainConfig:
 
 class NonFiniteLossError(FloatingPointError):
     """A loss term became NaN or Inf; a checkpoint was saved just before raising."""
-
-
-def make_adam(params, lr: float, fused: bool) -> torch.optim.Adam:
-    """Adam with fused kernels when asked and supported, else the foreach implementation."""
-    params = list(params)
-    if fused:
-        try:
-            return torch.optim.Adam(params, lr=lr, fused=True)
-        except (RuntimeError, TypeError):
-            pass
-    return torch.optim.Adam(params, lr=lr, foreach=True)
-
-
-def _rng_state() -> dict:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-
-
-def _set_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-
-
-def _truncate_csv_logs(scalars_dir: Path, last_step: int) -> None:
-    """Drops logged rows after ``last_step`` (written by a run killed after its checkpoint)."""
-    if not scalars_dir.is_dir():
-        return
-    for path in scalars_dir.glob("*.csv"):
-        with open(path, newline="") as f:
-            rows = [r for r in csv.reader(f) if r and int(float(r[0])) <= last_step]
-        with open(path, "w", newline="") as f:
-            csv.writer(f).writerows(rows)
 
 
 class GVFTrainer:
