@@ -26,11 +26,12 @@ from .errors import BagError
 from .labels import load_waypoints, save_waypoints
 from .reader import bag_name
 from .pipeline import BagPlan, default_workers, fill_bag, find_bags, plan_bag, resolve_roads, worker_env
+from ..data.dataset import EXPECTED
 
 __all__ = ["build_dataset", "format_summary", "DATASET_VERSION", "KEYS"]
 
 DATASET_VERSION = 1
-KEYS = ("pixels", "alpha", "beta", "speed", "action", "last_action", "done", "bag_id", "road_id", "stamp")
+KEYS = tuple(EXPECTED)  # the dataset layout (docs/conventions.md), defined once
 
 
 class _Runner:

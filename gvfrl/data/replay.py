@@ -34,20 +34,17 @@ from tensordict import TensorDict, TensorDictBase
 
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
+from .dataset import EXPECTED
 from .flip import flip_tensors_
 from .importance import ImportanceRatio
 
 __all__ = ["OfflineReplay", "TransitionReplay", "check_dataset", "DATASET_FIELDS"]
 
-#: Required dataset fields: (dtype, trailing shape); ``None`` = image (C, H, W).
+#: Dataset fields the replay needs: (dtype, trailing shape); ``None`` = image (C, H, W). The
+#: layout itself is defined once, in :data:`gvfrl.data.dataset.EXPECTED`.
 DATASET_FIELDS: dict[str, tuple[torch.dtype, tuple[int, ...] | None]] = {
-    "pixels": (torch.uint8, None),
-    "speed": (torch.float32, ()),
-    "last_action": (torch.float32, (2,)),
-    "action": (torch.float32, (2,)),
-    "alpha": (torch.float32, ()),
-    "beta": (torch.float32, ()),
-    "done": (torch.bool, ()),
+    k: (getattr(torch, EXPECTED[k][0]), EXPECTED[k][1])
+    for k in ("pixels", "speed", "last_action", "action", "alpha", "beta", "done")
 }
 
 _SAMPLE_MODES = ("rho", "uniform")
