@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import csv
+import os
 import random
 from pathlib import Path
 
 import numpy as np
 import torch
 
-__all__ = ["make_adam", "rng_state", "set_rng_state", "truncate_csv_logs"]
+__all__ = ["make_adam", "rng_state", "set_rng_state", "truncate_csv_logs", "flush_csv_logger",
+           "save_atomic"]
 
 
 def make_adam(params, lr: float, fused: bool = True) -> torch.optim.Adam:
@@ -45,3 +47,19 @@ def truncate_csv_logs(scalars_dir, last_step: int) -> None:
             rows = [r for r in csv.reader(f) if r and int(float(r[0])) <= last_step]
         with open(path, "w", newline="") as f:
             csv.writer(f).writerows(rows)
+
+
+def flush_csv_logger(logger) -> None:
+    """Flushes the files of a TorchRL CSVLogger (None: nothing)."""
+    if logger is not None:
+        for fd in getattr(logger.experiment, "files", {}).values():
+            fd.flush()
+
+
+def save_atomic(state: dict, path) -> Path:
+    """``torch.save`` into ``<path>.tmp`` then rename: a kill never leaves a half checkpoint."""
+    path = Path(path)
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+    return path

@@ -55,7 +55,7 @@ from ..data.replay import TransitionReplay
 from ..gvf.policies import LastActionGaussian, UniformBox
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
-from ..training_utils import make_adam, rng_state, set_rng_state, truncate_csv_logs
+from ..training_utils import make_adam, rng_state, save_atomic, set_rng_state, truncate_csv_logs
 from .ddpg_config import DDPGAlgoConfig, check_algo_config, register_configs
 from .ddpg_networks import make_actor_critic, make_gvf_modules, psi_from_phi
 from .online import (
@@ -405,11 +405,7 @@ class OnlineDDPGTrainer:
     def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
         """Writes ``<out_dir>/<name>`` atomically and flushes the CSV logs."""
         self._flush()
-        path = self.out_dir / name
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
-        return path
+        return save_atomic(self.state_dict(), self.out_dir / name)
 
     def resume(self) -> bool:
         """Loads ``<out_dir>/checkpoint.pt`` when present (dropping CSV rows logged after it)."""

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +30,8 @@ from tqdm.auto import tqdm
 
 from ..data.replay import OfflineReplay
 from ..gvf.trainer import NonFiniteLossError
-from ..training_utils import make_adam, rng_state, set_rng_state, truncate_csv_logs
+from ..training_utils import (flush_csv_logger, make_adam, rng_state, save_atomic, set_rng_state,
+                              truncate_csv_logs)
 from ..modules.networks import (LIGHT_CHANNELS, PAPER_CHANNELS, ImageStateEncoder,
                                 PredictiveRepresentation)
 from ..objectives.bcq import BCQLoss
@@ -258,14 +258,8 @@ class BCQTrainer:
         set_rng_state(state["rng"])
 
     def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
-        if self.logger is not None:
-            for fd in getattr(self.logger.experiment, "files", {}).values():
-                fd.flush()
-        path = self.out_dir / name
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
-        return path
+        flush_csv_logger(self.logger)
+        return save_atomic(self.state_dict(), self.out_dir / name)
 
     def resume(self) -> bool:
         path = self.out_dir / "checkpoint.pt" if self.out_dir else None
@@ -299,10 +293,7 @@ def save_policy(path, kind: str, bcq: BCQTrainer, predictor: TensorDictModule | 
              "vae": bcq.nets.vae.state_dict(),
              "extractor": None if bcq.feature_extractor is None else bcq.feature_extractor.state_dict(),
              "predictor": None if predictor is None else predictor.state_dict()}
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-    return path
+    return save_atomic(state, path)
 
 
 def load_policy(path, num_samples: int | None = None):

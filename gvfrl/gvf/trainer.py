@@ -47,6 +47,7 @@ from .feeders import OfflineFeeder
 from .policies import LastActionGaussian, UniformBox
 from ..training_utils import make_adam, rng_state as _rng_state, set_rng_state as _set_rng_state
 from ..training_utils import truncate_csv_logs as _truncate_csv_logs
+from ..training_utils import flush_csv_logger, save_atomic
 
 __all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
 
@@ -390,14 +391,8 @@ class GVFTrainer:
         """Writes ``<out_dir>/<name>`` atomically and flushes the CSV logs; returns the path."""
         if self.out_dir is None:
             raise RuntimeError("GVFTrainer.save_checkpoint: no out_dir configured")
-        if self.logger is not None:
-            for fd in getattr(self.logger.experiment, "files", {}).values():
-                fd.flush()
-        path = self.out_dir / name
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
-        return path
+        flush_csv_logger(self.logger)
+        return save_atomic(self.state_dict(), self.out_dir / name)
 
     def resume(self, path: str | os.PathLike | None = None) -> bool:
         """Loads ``path`` (default ``<out_dir>/checkpoint.pt``) if it exists; returns whether it did.
