@@ -14,6 +14,7 @@ train_overrides:
   - algo.gvf.checkpoint_every=2500
   - algo.gvf.log_every=100
   - algo.bcq.total_updates=10000
+  - algo.bcq.batch_size=64
   - algo.bcq.checkpoint_every=2500
   - algo.bcq.log_every=100
 e2e_overrides:
