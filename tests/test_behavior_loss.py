@@ -14,17 +14,10 @@ from torch import nn
 from gvfrl.gvf.policies import UniformBox
 from gvfrl.objectives import BehaviorLoss
 
-pytestmark = pytest.mark.filterwarnings("error")
+pytestmark = [pytest.mark.filterwarnings("error"), pytest.mark.usefixtures("one_torch_thread")]
 
 B = 10
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 class ActionLogit(nn.Module):

@@ -21,16 +21,11 @@ from gvfrl.config import TorcsEnvConfig
 from gvfrl.data.replay import TransitionReplay
 from torchrl.data import Bounded
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 ALGOS = ["gvf_ddpg", "gvf_ddpg_myopic", "gvf_ddpg_single", "ddpg_image", "ddpg_lowdim"]
 B = 8
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def tiny_algo(agent="gvf_ddpg", **kw):

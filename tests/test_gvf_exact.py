@@ -133,16 +133,10 @@ import pytest  # noqa: E402
 from gvfrl.data import ImportanceRatio, TransitionReplay  # noqa: E402
 from gvfrl.objectives import BehaviorLoss, GVFLoss  # noqa: E402
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 N_DATA = 12_000
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one intra-op thread avoids OpenMP barrier stalls on a shared 2-core CPU."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def _train_gvf(replay: TransitionReplay, correction: str, n_updates: int = 700, batch: int = 256, seed: int = 0):

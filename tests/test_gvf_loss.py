@@ -14,18 +14,11 @@ from gvfrl.objectives import BehaviorLoss, GVFLoss
 from gvfrl.gvf.policies import UniformBox
 from torchrl.objectives import SoftUpdate
 
-pytestmark = pytest.mark.filterwarnings("error")
+pytestmark = [pytest.mark.filterwarnings("error"), pytest.mark.usefixtures("one_torch_thread")]
 
 GAMMAS = [0.0, 0.5, 0.9]
 B, D = 7, 4
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def linear_predictor(n_phi=2 * len(GAMMAS), out_key="phi", seed=0):

@@ -15,15 +15,10 @@ from gvfrl.gvf import GVFTrainConfig, GVFTrainer, NonFiniteLossError, OnlineFeed
 from gvfrl.gvf.policies import LastActionGaussian, UniformBox
 from gvfrl.modules import make_behavior_discriminator, make_gvf_predictor
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 H, W = 12, 24
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def config(**kw):

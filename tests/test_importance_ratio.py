@@ -16,13 +16,8 @@ from gvfrl.data import ImportanceRatio, TransitionReplay, buffer_rho_bar
 from gvfrl.gvf.policies import LastActionGaussian, UniformBox
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 class KnownLogit(nn.Module):

@@ -35,6 +35,7 @@ from ..modules.networks import (
     BehaviorNetwork,
     GVFNetwork,
     ImageStateEncoder,
+    mlp,
 )
 
 __all__ = [
@@ -50,15 +51,6 @@ __all__ = [
 ]
 
 STATE_KEYS = ["pixels", "speed", "last_action"]
-
-
-def _mlp(sizes: Sequence[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
 
 
 def init_actor_output(layer: nn.Linear, bound: float = 1e-3) -> None:
@@ -101,7 +93,7 @@ class PsiActor(nn.Module):
 
     def __init__(self, n_psi: int, hidden: Sequence[int] = (256, 256), action_dim: int = 2) -> None:
         super().__init__()
-        self.net = _mlp([n_psi, *hidden, action_dim])
+        self.net = mlp([n_psi, *hidden, action_dim])
         init_actor_output(self.net[-1])
 
     def forward(self, psi: torch.Tensor) -> torch.Tensor:
@@ -114,7 +106,7 @@ class PsiCritic(nn.Module):
 
     def __init__(self, n_psi: int, hidden: Sequence[int] = (256, 256), action_dim: int = 2) -> None:
         super().__init__()
-        self.net = _mlp([n_psi + action_dim, *hidden, 1])
+        self.net = mlp([n_psi + action_dim, *hidden, 1])
 
     def forward(self, psi: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q-value (*B, 1)."""
@@ -158,7 +150,7 @@ class ImageActor(_ImageFeatures):
     def __init__(self, height: int, width: int, hidden: Sequence[int] = (256, 256), *, light: bool = False,
                  channels_last: bool = True, speed_scale: float = 0.01, n_extra: int = 0, action_dim: int = 2) -> None:
         super().__init__(height, width, light, channels_last, speed_scale, n_extra)
-        self.net = _mlp([self.encoder.out_features, *hidden, action_dim])
+        self.net = mlp([self.encoder.out_features, *hidden, action_dim])
         init_actor_output(self.net[-1])
 
     def forward(self, pixels, speed, last_action, *extra):
@@ -172,7 +164,7 @@ class ImageCritic(_ImageFeatures):
     def __init__(self, height: int, width: int, hidden: Sequence[int] = (256, 256), *, light: bool = False,
                  channels_last: bool = True, speed_scale: float = 0.01, n_extra: int = 0, action_dim: int = 2) -> None:
         super().__init__(height, width, light, channels_last, speed_scale, n_extra)
-        self.net = _mlp([self.encoder.out_features + action_dim, *hidden, 1])
+        self.net = mlp([self.encoder.out_features + action_dim, *hidden, 1])
 
     def forward(self, pixels, speed, last_action, *rest):
         """Q-value (*B, 1); ``rest`` is ``(lowdim, action)`` or ``(action,)``."""

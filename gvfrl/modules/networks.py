@@ -32,6 +32,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
 __all__ = [
+    "mlp",
     "PAPER_CHANNELS",
     "LIGHT_CHANNELS",
     "ImageStateEncoder",
@@ -53,7 +54,8 @@ def _conv_out(size: int, kernel: int, stride: int) -> int:
     return (size + 2 * padding - kernel) // stride + 1
 
 
-def _mlp(sizes: Sequence[int]) -> nn.Sequential:
+def mlp(sizes: Sequence[int]) -> nn.Sequential:
+    """Linear layers of ``sizes`` with ReLU between them (linear output)."""
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
@@ -153,7 +155,7 @@ class GVFNetwork(nn.Module):
     def __init__(self, encoder: ImageStateEncoder, n_phi: int, hidden: Sequence[int] = (512, 384)) -> None:
         super().__init__()
         self.encoder = encoder
-        self.head = _mlp([encoder.out_features, *hidden, n_phi])
+        self.head = mlp([encoder.out_features, *hidden, n_phi])
 
     def forward(self, pixels: torch.Tensor, speed: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:
         """Predictions phi of shape (*B, n_phi)."""
@@ -175,7 +177,7 @@ class BehaviorNetwork(nn.Module):
         super().__init__()
         self.encoder = encoder
         self.action_dim = action_dim
-        self.head = _mlp([encoder.out_features + action_dim, *hidden, 1])
+        self.head = mlp([encoder.out_features + action_dim, *hidden, 1])
 
     def forward(
         self, pixels: torch.Tensor, speed: torch.Tensor, last_action: torch.Tensor, action: torch.Tensor
