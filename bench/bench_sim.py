@@ -36,18 +36,43 @@ def steps_per_second(env, policy, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def ours(world: str, n: int, supersample: int = 2) -> float:
+def make_ours(world: str, sampling: str):
     import gymnasium as gym
     import gvfrl.envs  # noqa: F401
     from gvfrl.sim.controllers import CarPurePursuit, PurePursuit
     if world == "jackal":
-        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", supersample=supersample)
+        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", policy_sampling=sampling)
         ctrl = PurePursuit(env.unwrapped.road.points, speed=0.4)
     else:
-        env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"], supersample=supersample)
+        env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"], policy_sampling=sampling)
         ctrl = CarPurePursuit(env.unwrapped.sim.road.points)
     env.reset(seed=0)
-    return steps_per_second(env, lambda o, i: ctrl.act(*i["pose"]), n)
+    return env, (lambda o, i: ctrl.act(*i["pose"]))
+
+
+def ours(world: str, n: int, sampling: str) -> float:
+    env, policy = make_ours(world, sampling)
+    return steps_per_second(env, policy, n)
+
+
+def render_mad(world: str, sampling: str, frames: int = 8) -> float:
+    """Mean |policy image - preprocess(sensor frame)| (gray levels) along a drive: how far
+    the fast policy render is from the appendix's preprocessing of the full frame."""
+    import numpy as np
+    from gvfrl.sim.camera import preprocess
+    env, policy = make_ours(world, sampling)
+    sim = env.unwrapped.sim
+    obs, info = env.reset(seed=1)
+    mads = []
+    for k in range(frames * 5):
+        obs, r, term, trunc, info = env.step(policy(obs, info))
+        if k % 5 == 4:
+            state = sim.rng.bit_generator.state  # same noise draw for both renders
+            frame = sim.render_sensor()
+            sim.rng.bit_generator.state = state
+            direct = sim.render_policy()
+            mads.append(np.abs(preprocess(frame, sim.crop).astype(float) - direct).mean())
+    return float(np.mean(mads))
 
 
 def highway(n: int) -> float:
@@ -85,14 +110,17 @@ def main():
         base = highway(max(args.steps // 10, 100))
     except ImportError:
         base = None
-    for world, ss in (("jackal", 2), ("torcs", 2), ("jackal", 1), ("torcs", 1)):
-        v = ours(world, args.steps, ss)
-        rec = dict(name=f"env_steps_per_s_{world}" + ("" if ss == 2 else "_supersample1"),
-                   value=round(v, 1), unit="steps/s", target=5000, supersample=ss)
-        if base:
-            rec.update(baseline=round(base, 1), baseline_name="highway-env lane-keeping-v0 "
-                       "84x84 gray", ratio=round(v / base, 2))
-        emit(**rec)
+    for world in ("jackal", "torcs"):
+        for sampling in ("nearest", "linear"):
+            v = ours(world, args.steps, sampling)
+            rec = dict(name=f"env_steps_per_s_{world}" + ("" if sampling == "nearest"
+                                                          else "_linear"),
+                       value=round(v, 1), unit="steps/s", target=5000, policy_sampling=sampling,
+                       supersample=2, render_mad=round(render_mad(world, sampling), 2))
+            if base:
+                rec.update(baseline=round(base, 1), baseline_name="highway-env lane-keeping-v0 "
+                           "84x84 gray", ratio=round(v / base, 2))
+            emit(**rec)
     emit(name="fullhd_render_jpeg_per_s_per_core", value=round(fullhd_jpeg(args.frames), 1),
          unit="frames/s", target=50)
 

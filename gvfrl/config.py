@@ -45,6 +45,7 @@ class JackalEnvConfig:
     actuation_noise: bool = True
     low_dim: bool = False
     supersample: int = 2
+    policy_sampling: str = "nearest"  # policy render texture lookup: nearest | linear
     effects: EffectsConfig = field(default_factory=EffectsConfig)
 
 
@@ -64,6 +65,7 @@ class TorcsEnvConfig:
     actuation_noise: bool = True
     low_dim: bool = False
     supersample: int = 2
+    policy_sampling: str = "nearest"  # policy render texture lookup: nearest | linear
     effects: EffectsConfig = field(default_factory=lambda: EffectsConfig(noise_std=1.0))
 
 
@@ -83,7 +85,7 @@ def make_env_from_config(cfg, **overrides):
                   start_offset=cfg.start_offset, start_heading=cfg.start_heading,
                   random_start=cfg.random_start, effects=_effects(cfg),
                   actuation_noise=cfg.actuation_noise, low_dim=cfg.low_dim,
-                  supersample=cfg.supersample)
+                  supersample=cfg.supersample, policy_sampling=cfg.policy_sampling)
         kw.update(overrides)
         return JackalLaneEnv(**kw)
     if cfg.world == "torcs":
@@ -91,7 +93,7 @@ def make_env_from_config(cfg, **overrides):
                   max_steps=cfg.max_steps, max_speed_kmh=cfg.max_speed_kmh,
                   random_start=cfg.random_start, effects=_effects(cfg),
                   actuation_noise=cfg.actuation_noise, low_dim=cfg.low_dim,
-                  supersample=cfg.supersample)
+                  supersample=cfg.supersample, policy_sampling=cfg.policy_sampling)
         kw.update(overrides)
         return TorcsLikeEnv(**kw)
     raise ValueError(f"env.world must be 'jackal' or 'torcs', got {cfg.world!r}")

@@ -17,11 +17,26 @@ from ..sim.camera import CameraModel, CropSpec, PixelGrid, Renderer
 from ..sim.road import Road, _query_one
 from ..sim.worlds import World
 
-__all__ = ["ImageEffects", "CameraSim", "Labels"]
+__all__ = ["ImageEffects", "CameraSim", "Labels", "shake_margin"]
 
 _BANK_PAD = 32
-_MARGIN = 12  # policy-grid samples kept around the image for the camera shake
 _SHAKE_CLIP = 0.03  # rad: shake pitch/roll limit (keeps the shaken grid inside the margin)
+_NOISE_BIAS = 64  # noise banks are stored as uint8 noise + bias (noise clipped to +-bias)
+_SAMPLING = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR}
+
+
+def shake_margin(camera: CameraModel, crop: CropSpec, supersample: int,
+                 clip: float = _SHAKE_CLIP) -> tuple[int, int]:
+    """(rows, cols) of policy-grid samples needed around the image so that a shake of up to
+    ``clip`` rad of pitch and roll (see ``CameraSim._shake_affine``) stays inside the grid,
+    plus one sample for the bilinear warp."""
+    u0, v0, w, h = crop.region(camera)
+    ru = max(abs(u0 - camera.cx), abs(u0 + w - camera.cx))  # px from the optical centre
+    rv = max(abs(v0 - camera.cy), abs(v0 + h - camera.cy))
+    step = crop.factor / supersample  # sensor px per sample
+    dv = camera.f * clip + math.sin(clip) * ru + (1 - math.cos(clip)) * rv
+    du = math.sin(clip) * rv + (1 - math.cos(clip)) * ru
+    return math.ceil(dv / step) + 1, math.ceil(du / step) + 1
 
 
 @dataclass(frozen=True)
@@ -68,6 +83,8 @@ class CameraSim:
         direction: "ccw" drives the file order, "cw" the reverse.
         effects: image effects; actuation_noise: vehicle noise on/off.
         supersample: policy render samples per output pixel per axis.
+        policy_sampling: texture lookup of the policy render's samples, "nearest" (default:
+            2.5x cheaper) or "linear" (bilinear); the supersampling averages them either way.
         window_m: half width (m) of the local nearest-waypoint search that tracks the vehicle.
         background: gray level beyond the floor / above the horizon.
     """
@@ -75,9 +92,14 @@ class CameraSim:
     def __init__(self, world: World, vehicle, camera: CameraModel, crop: CropSpec,
                  direction: str = "ccw", effects: ImageEffects = ImageEffects(),
                  actuation_noise: bool = True, supersample: int = 2, window_m: float = 0.5,
-                 background: int = 120):
+                 background: int = 120, policy_sampling: str = "nearest"):
         if direction not in ("ccw", "cw"):
             raise ValueError(f"direction must be 'ccw' or 'cw', got {direction!r}")
+        if policy_sampling not in _SAMPLING:
+            raise ValueError(f"policy_sampling must be one of {sorted(_SAMPLING)}, "
+                             f"got {policy_sampling!r}")
+        self.policy_sampling = policy_sampling
+        self._policy_interp = _SAMPLING[policy_sampling]
         self.world = world
         self.road: Road = world.road if direction == "ccw" else world.road.reversed()
         self.direction = direction
@@ -90,7 +112,8 @@ class CameraSim:
         self._gray = Renderer(world.gray, world.x0, world.y1, world.res, background)
         self._color = (Renderer(world.texture, world.x0, world.y1, world.res, background)
                        if world.texture is not None else None)
-        self._policy_grid = PixelGrid.policy(camera, crop, self.supersample, margin=_MARGIN)
+        self._policy_grid = PixelGrid.policy(camera, crop, self.supersample,
+                                             margin=shake_margin(camera, crop, self.supersample))
         self._sensor_grid = None  # built on first use (2 M pixels)
         self.out_w, self.out_h = crop.out_size()
         self.rng = np.random.default_rng()
@@ -156,37 +179,42 @@ class CameraSim:
     # -- rendering -----------------------------------------------------------------------------
     def _shake_affine(self) -> np.ndarray | None:
         """The current shake as an inverse image-space affine of the sensor frame (sensor
-        px): roll about the optical centre and a vertical shift of f * pitch."""
+        px): roll about the optical centre (as ``cv2.getRotationMatrix2D``) and a vertical
+        shift of f * pitch."""
         pitch, roll = self.shake
         if pitch == 0.0 and roll == 0.0:
             return None
         cam = self.camera
-        A = cv2.getRotationMatrix2D((cam.cx, cam.cy), math.degrees(roll), 1.0)
-        A[1, 2] += cam.f * pitch
-        return A
+        c, s = math.cos(roll), math.sin(roll)
+        cx, cy = cam.cx, cam.cy
+        return np.array([[c, s, (1 - c) * cx - s * cy],
+                         [-s, c, s * cx + (1 - c) * cy + cam.f * pitch]])
 
     def _finish(self, img: np.ndarray, to_policy: bool) -> np.ndarray:
-        """Brightness gain and sensor noise (the shake is applied before, in the geometry)."""
-        if self.gain != 1.0:
-            img = cv2.convertScaleAbs(img, alpha=self.gain)
+        """Brightness gain and sensor noise in one saturating pass (the shake is applied
+        before, in the geometry): ``out = sat(gain * img + noise)``."""
         if self.effects.noise_std > 0:
             bank = self._noise_bank(img.shape, to_policy)
-            dy, dx = self.rng.integers(0, _BANK_PAD, size=2)
+            k = int(self.rng.random() * _BANK_PAD * _BANK_PAD)  # one draw: both offsets
+            dy, dx = divmod(k, _BANK_PAD)
             view = bank[dy:dy + img.shape[0], dx:dx + img.shape[1]]
-            img = cv2.add(img, view, dtype=cv2.CV_8U)
+            return cv2.addWeighted(img, self.gain, view, 1.0, -float(_NOISE_BIAS))
+        if self.gain != 1.0:
+            return cv2.convertScaleAbs(img, alpha=self.gain)
         return img
 
     def _noise_bank(self, shape, to_policy: bool) -> np.ndarray:
-        """A fixed field of sensor noise (int16 gray levels), larger than the image by
-        ``_BANK_PAD`` px; each frame adds a randomly offset window of it (cheap, and its
-        per-pixel statistics are those of fresh Gaussian noise)."""
+        """A fixed field of sensor noise (gray levels, stored as uint8 noise + ``_NOISE_BIAS``),
+        larger than the image by ``_BANK_PAD`` px; each frame adds a randomly offset window of
+        it (cheap, and its per-pixel statistics are those of fresh Gaussian noise)."""
         key = (shape, to_policy)
         bank = self._banks.get(key)
         if bank is None:
             sd = self.effects.noise_std / (self.crop.factor if to_policy else 1.0)
             big = (shape[0] + _BANK_PAD, shape[1] + _BANK_PAD) + tuple(shape[2:])
             g = np.random.default_rng(12345)
-            bank = np.round(g.normal(0.0, sd, big)).astype(np.int16)
+            noise = np.clip(np.round(g.normal(0.0, sd, big)), -_NOISE_BIAS, _NOISE_BIAS)
+            bank = (noise + _NOISE_BIAS).astype(np.uint8)
             self._banks[key] = bank
         return bank
 
@@ -196,23 +224,25 @@ class CameraSim:
         A = self._shake_affine()
         grid = self._policy_grid
         if A is None:
-            img = self._gray.render(grid, x, y, yaw)
+            img = self._gray.render(grid, x, y, yaw, interpolation=self._policy_interp)
         else:
-            # render the grid with its margin, warp it by the shake in sample coordinates (the
-            # sensor frame's warp, resampled at the policy's sample spacing), keep the inside
-            full = self._gray.render(grid, x, y, yaw, grid.xy_full)
-            full = cv2.warpAffine(full, grid.sample_affine(A), (full.shape[1], full.shape[0]),
-                                  flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_REPLICATE)
-            m = grid.margin
-            img = full[m:full.shape[0] - m, m:full.shape[1] - m]
+            # render the grid with its margin, then warp it by the shake in sample coordinates
+            # (the sensor frame's warp, resampled at the policy's sample spacing) straight into
+            # the inner grid: one warpAffine warps and crops
+            full = self._gray.render(grid, x, y, yaw, True, self._policy_interp)
+            img = cv2.warpAffine(full, grid.sample_affine(A, inner=True),
+                                 (grid.shape[1], grid.shape[0]),
+                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                 borderMode=cv2.BORDER_REPLICATE)
         if self.supersample > 1:
             img = cv2.resize(img, (self.out_w, self.out_h), interpolation=cv2.INTER_AREA)
         return self._finish(img, to_policy=True)
 
     def render_sensor(self) -> np.ndarray:
         """The full sensor frame as a robot records it: (H, W, 3) BGR (gray worlds: gray
-        replicated) uint8."""
+        replicated) uint8. The texture lookup is bilinear; the camera shake is applied to
+        whole sensor pixels (nearest: 3.5x cheaper than bilinear at full HD, and the shift it
+        rounds is at most half a sensor pixel, 1/16 of a Jackal policy pixel)."""
         if self._sensor_grid is None:
             self._sensor_grid = PixelGrid.sensor(self.camera)
         x, y, yaw = self.pose
@@ -221,7 +251,7 @@ class CameraSim:
         A = self._shake_affine()
         if A is not None:
             img = cv2.warpAffine(img, A, (img.shape[1], img.shape[0]),
-                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                 flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                                  borderMode=cv2.BORDER_REPLICATE)
         if img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)

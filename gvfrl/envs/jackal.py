@@ -95,6 +95,7 @@ class JackalLaneEnv(RoadCameraEnv):
         low_dim: add ``lowdim`` = [alpha, beta] to the observation.
         mirror: drive the mirror image of the world (tests the flip augmentation's premise).
         supersample: policy render supersampling.
+        policy_sampling: the policy render's texture lookup, "nearest" or "linear".
     """
 
     def __init__(self, road: str = "rectangle_round", direction: str = "ccw",
@@ -102,7 +103,8 @@ class JackalLaneEnv(RoadCameraEnv):
                  start_s: float = 0.0, start_offset: float = 0.0, start_heading: float = 0.0,
                  random_start: bool = False, effects: ImageEffects | None = None,
                  actuation_noise: bool = True, low_dim: bool = False, mirror: bool = False,
-                 supersample: int = 2, params: JackalParams = JackalParams(),
+                 supersample: int = 2, policy_sampling: str = "nearest",
+                 params: JackalParams = JackalParams(),
                  camera: CameraModel = JACKAL_CAMERA, crop: CropSpec = JACKAL_CROP,
                  render_mode: str | None = None, envs_dir=None):
         if max_speed <= 0:
@@ -115,7 +117,8 @@ class JackalLaneEnv(RoadCameraEnv):
         vehicle = Jackal(params, yaw_slip=world.surface.yaw_slip)
         self.sim = CameraSim(world, vehicle, camera, crop, direction,
                              ImageEffects() if effects is None else effects,
-                             actuation_noise, supersample, window_m=0.5)
+                             actuation_noise, supersample, window_m=0.5,
+                             policy_sampling=policy_sampling)
         self.action_low = np.array([-math.pi / 2, 0.0], np.float32)
         self.action_high = np.array([math.pi / 2, max_speed], np.float32)
         self.speed_high = float(params.max_speed)

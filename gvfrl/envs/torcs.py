@@ -53,14 +53,15 @@ class TorcsLikeEnv(RoadCameraEnv):
         max_steps: episode limit (1200 = 120 s at 10 Hz).
         max_speed_kmh: top of the target-speed range.
         random_start: start at a random point of the track instead of the start line.
-        effects, actuation_noise, low_dim, supersample: as :class:`JackalLaneEnv`.
+        effects, actuation_noise, low_dim, supersample, policy_sampling: as
+            :class:`JackalLaneEnv`.
     """
 
     def __init__(self, roads=None, road_sampling: str = "priority", max_steps: int = 1200,
                  max_speed_kmh: float = 100.0, random_start: bool = False,
                  direction: str = "ccw", effects: ImageEffects | None = None,
                  actuation_noise: bool = True, low_dim: bool = False, supersample: int = 2,
-                 params: CarParams | None = None, camera: CameraModel = TORCS_CAMERA,
+                 policy_sampling: str = "nearest", params: CarParams | None = None, camera: CameraModel = TORCS_CAMERA,
                  crop: CropSpec = TORCS_CROP, render_mode: str | None = None, envs_dir=None):
         if road_sampling not in ("priority", "uniform", "cycle"):
             raise ValueError(f"road_sampling must be priority|uniform|cycle, got {road_sampling!r}")
@@ -76,6 +77,7 @@ class TorcsLikeEnv(RoadCameraEnv):
         self.camera, self.crop = camera, crop
         self.effects = ImageEffects(noise_std=1.0) if effects is None else effects
         self.actuation_noise, self.supersample = actuation_noise, supersample
+        self.policy_sampling = policy_sampling
         self.direction = direction
         self.max_steps = int(max_steps)
         self.random_start = random_start
@@ -97,7 +99,8 @@ class TorcsLikeEnv(RoadCameraEnv):
             car = Car(self.params, grip=world.surface.grip)
             self._sims[i] = CameraSim(world, car, self.camera, self.crop, self.direction,
                                       self.effects, self.actuation_noise, self.supersample,
-                                      window_m=15.0, background=150)
+                                      window_m=15.0, background=150,
+                                      policy_sampling=self.policy_sampling)
         self._road_i = i
         self.sim = self._sims[i]
 

@@ -109,6 +109,12 @@ def preprocess(frame, crop: CropSpec = JACKAL_CROP) -> np.ndarray:
     return small
 
 
+def _row_band(valid: np.ndarray) -> slice:
+    """The smallest slice of rows containing every valid (ground-seeing) sample."""
+    rows = np.flatnonzero(valid.any(axis=1))
+    return slice(int(rows[0]), int(rows[-1]) + 1) if len(rows) else slice(0, 0)
+
+
 class PixelGrid:
     """Ground points (vehicle frame, m) seen by a grid of sensor pixel positions.
 
@@ -117,18 +123,19 @@ class PixelGrid:
         integers) of the grid's columns and rows.
     """
 
-    def __init__(self, cam: CameraModel, us: np.ndarray, vs: np.ndarray, margin: int = 0):
+    def __init__(self, cam: CameraModel, us: np.ndarray, vs: np.ndarray,
+                 margin: int | tuple[int, int] = 0):
         us, vs = np.asarray(us, np.float64), np.asarray(vs, np.float64)
-        self.margin = int(margin)
-        if margin:
-            # extra samples around the grid (same spacing) so that a shaken image can be
-            # resampled from it; ``xy`` is the inner part, ``xy_full`` the whole
-            du, dv = us[1] - us[0], vs[1] - vs[0]
-            k = np.arange(1, margin + 1)
-            us = np.concatenate([us[0] - du * k[::-1], us, us[-1] + du * k])
-            vs = np.concatenate([vs[0] - dv * k[::-1], vs, vs[-1] + dv * k])
-        self.u0, self.du = us[0], (us[1] - us[0])
-        self.v0, self.dv = vs[0], (vs[1] - vs[0])
+        mv, mu = (margin, margin) if np.isscalar(margin) else margin
+        self.margin = (int(mv), int(mu))  # extra (rows, cols) of samples on each side
+        # extra samples around the grid (same spacing) so that a shaken image can be
+        # resampled from it; ``xy`` is the inner part, ``xy_full`` the whole
+        du, dv = us[1] - us[0], vs[1] - vs[0]
+        ku, kv = np.arange(1, mu + 1), np.arange(1, mv + 1)
+        us = np.concatenate([us[0] - du * ku[::-1], us, us[-1] + du * ku])
+        vs = np.concatenate([vs[0] - dv * kv[::-1], vs, vs[-1] + dv * kv])
+        self.u0, self.du = float(us[0]), float(du)
+        self.v0, self.dv = float(vs[0]), float(dv)
         uu, vv = np.meshgrid(us, vs)
         xd = (uu - cam.cx) / cam.f
         yd = (vv - cam.cy) / cam.f
@@ -145,20 +152,32 @@ class PixelGrid:
         Y = t * ry
         valid = hit & (np.hypot(X, Y) <= cam.max_range)
         self.xy_full = np.where(valid[..., None], np.stack([X, Y], -1), _FAR).astype(np.float32)
-        m = self.margin
-        inner = (slice(m, uu.shape[0] - m), slice(m, uu.shape[1] - m))
+        inner = (slice(mv, uu.shape[0] - mv), slice(mu, uu.shape[1] - mu))
         self.xy = np.ascontiguousarray(self.xy_full[inner])
         self.valid = valid[inner]
         self.shape = self.xy.shape[:2]
+        # the rows that see some ground (the others see only the background: not rendered)
+        self.band, self.band_full = _row_band(self.valid), _row_band(valid)
 
-    def sample_affine(self, A: np.ndarray) -> np.ndarray:
+    def sample_affine(self, A: np.ndarray, inner: bool = False) -> np.ndarray:
         """A sensor-pixel affine ``A`` (inverse map, sensor px -> sensor px) expressed in the
         full grid's sample indices (margin included): for warping an image rendered from
-        ``xy_full`` as the sensor frame is warped."""
-        S = np.array([[self.du, 0, self.u0], [0, self.dv, self.v0], [0, 0, 1.0]])
-        Si = np.array([[1 / self.du, 0, -self.u0 / self.du], [0, 1 / self.dv, -self.v0 / self.dv],
-                       [0, 0, 1.0]])
-        return (Si @ np.vstack([A, [0, 0, 1.0]]) @ S)[:2]
+        ``xy_full`` as the sensor frame is warped. ``inner=True``: the destination is the
+        inner grid (indices without the margin), so one ``warpAffine`` both warps and crops.
+
+        With sample (col j, row i) at sensor (u0 + du j, v0 + dv i), the map is
+        ``S^-1 A S``, written out in scalars (this runs every shaken frame)."""
+        (a00, a01, a02), (a10, a11, a12) = A.tolist()
+        du, dv, u0, v0 = self.du, self.dv, self.u0, self.v0
+        m00, m01 = a00, a01 * dv / du
+        m10, m11 = a10 * du / dv, a11
+        m02 = (a00 * u0 + a01 * v0 + a02 - u0) / du
+        m12 = (a10 * u0 + a11 * v0 + a12 - v0) / dv
+        if inner:  # destination index q is full index q + margin
+            mv, mu = self.margin
+            m02 += m00 * mu + m01 * mv
+            m12 += m10 * mu + m11 * mv
+        return np.array([[m00, m01, m02], [m10, m11, m12]])
 
     @classmethod
     def sensor(cls, cam: CameraModel) -> "PixelGrid":
@@ -167,7 +186,7 @@ class PixelGrid:
 
     @classmethod
     def policy(cls, cam: CameraModel, crop: CropSpec, supersample: int = 2,
-               margin: int = 0) -> "PixelGrid":
+               margin: int | tuple[int, int] = 0) -> "PixelGrid":
         """Sample points of the policy image: ``supersample``^2 per output pixel, spread over
         the ``factor`` x ``factor`` sensor block the output pixel averages."""
         u0, v0, w, h = crop.region(cam)
@@ -192,6 +211,8 @@ class Renderer:
         if texture.ndim == 3 and np.isscalar(background):
             background = (background,) * 3
         self.background = background
+        self._bgra = None  # colour textures are sampled as BGRA (built on first use)
+        self._backdrops: dict = {}
 
     def affine(self, x: float, y: float, yaw: float) -> np.ndarray:
         """2x3 matrix from vehicle-frame ground points (m) to texture (col, row) for a pose."""
@@ -201,10 +222,35 @@ class Renderer:
             [-s * k, -c * k, (self.y1 - y) * k - 0.5],
         ], dtype=np.float64)
 
-    def render(self, grid: PixelGrid, x: float, y: float, yaw: float,
-               xy: np.ndarray | None = None) -> np.ndarray:
-        """The image the grid's pixels see from pose (x, y, yaw) (m, m, rad); ``xy``
-        replaces the grid's ground points (e.g. :meth:`PixelGrid.shaken`)."""
-        maps = cv2.transform(grid.xy if xy is None else xy, self.affine(x, y, yaw))
-        return cv2.remap(self.texture, maps, None, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=self.background)
+    def render(self, grid: PixelGrid, x: float, y: float, yaw: float, full: bool = False,
+               interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+        """The image the grid's pixels see from pose (x, y, yaw) (m, m, rad): the inner grid,
+        or with ``full`` the grid with its margin; ``interpolation`` is the texture lookup
+        (``cv2.INTER_LINEAR`` or ``cv2.INTER_NEAREST``). Rows that see only the background
+        are filled, not sampled."""
+        xy, band = (grid.xy_full, grid.band_full) if full else (grid.xy, grid.band)
+        if band.start == 0 and band.stop == len(xy):
+            return self._sample(xy, x, y, yaw, interpolation)
+        shape = xy.shape[:2] + self.texture.shape[2:]
+        bg = self._backdrops.get(shape)
+        if bg is None:  # a frame of pure background, copied from (a memcpy, not a broadcast)
+            bg = self._backdrops[shape] = np.full(shape, self.background, np.uint8)
+        out = np.empty(shape, np.uint8)
+        out[:band.start] = bg[:band.start]
+        out[band.stop:] = bg[band.stop:]
+        if band.stop > band.start:
+            self._sample(xy[band], x, y, yaw, interpolation, out[band])
+        return out
+
+    def _sample(self, xy: np.ndarray, x: float, y: float, yaw: float, interpolation: int,
+                out: np.ndarray | None = None) -> np.ndarray:
+        maps = cv2.transform(xy, self.affine(x, y, yaw))
+        if self.texture.ndim == 2:
+            return cv2.remap(self.texture, maps, None, interpolation, dst=out,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=self.background)
+        # colour: OpenCV's remap is about 1.5x faster on 4 channels than on 3
+        if self._bgra is None:
+            self._bgra = cv2.cvtColor(self.texture, cv2.COLOR_BGR2BGRA)
+        img = cv2.remap(self._bgra, maps, None, interpolation, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=tuple(self.background) + (255,))
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR, dst=out)

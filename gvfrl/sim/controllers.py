@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .road import resample_closed
+from .road import resample_closed, window_nearest, wrap_pad
 
 __all__ = ["PurePursuit", "RandomWalkController", "CarPurePursuit"]
 
@@ -29,16 +29,15 @@ class _Tracker:
         self.wp = np.ascontiguousarray(waypoints, dtype=np.float64)
         self.n = len(self.wp)
         self.window = window
+        self._padded = wrap_pad(self.wp, window)
         self.idx = None
 
     def nearest(self, x: float, y: float) -> int:
         if self.idx is None:
-            d = ((self.wp - (x, y)) ** 2).sum(1)
+            d = self.wp - (x, y)
+            self.idx = int(np.einsum("ij,ij->i", d, d).argmin())
         else:
-            cand = (self.idx + np.arange(-self.window, self.window + 1)) % self.n
-            d = np.full(self.n, np.inf)
-            d[cand] = ((self.wp[cand] - (x, y)) ** 2).sum(1)
-        self.idx = int(d.argmin())
+            self.idx = window_nearest(self.wp, self._padded, self.window, self.idx, x, y)
         return self.idx
 
 

@@ -277,20 +277,54 @@ class Road:
         return dh / self._seg_len
 
 
+def window_nearest(points: np.ndarray, padded: np.ndarray, window: int, prev: int,
+                   x: float, y: float) -> int:
+    """Index of the waypoint nearest to (x, y) among ``prev - window .. prev + window``
+    (wrapping) of a closed path ``points`` (N, 2).
+
+    ``padded`` is :func:`wrap_pad` (points, window): the candidates are then one contiguous
+    slice, with no index arithmetic per query. A window covering the whole path searches all.
+    """
+    n = len(points)
+    if 2 * window + 1 >= n:
+        d = points - (x, y)
+        return int(np.einsum("ij,ij->i", d, d).argmin())
+    d = padded[prev:prev + 2 * window + 1] - (x, y)
+    return (prev - window + int(np.einsum("ij,ij->i", d, d).argmin())) % n
+
+
+def wrap_pad(points: np.ndarray, window: int) -> np.ndarray:
+    """``points`` with ``window`` rows of wrap-around on each side (see window_nearest)."""
+    window = min(window, len(points))
+    return np.concatenate([points[len(points) - window:], points, points[:window]])
+
+
+class _ScalarRoad:
+    """A road's per-waypoint arrays as Python lists, for the scalar query (no numpy scalars)."""
+
+    def __init__(self, road: Road, window: int):
+        self.window = window
+        self.padded = wrap_pad(road.points, window)
+        self.px, self.py = road.points[:, 0].tolist(), road.points[:, 1].tolist()
+        self.dx, self.dy = road._seg[:, 0].tolist(), road._seg[:, 1].tolist()
+        self.L = road._seg_len.tolist()
+        self.vh, self.vdh = road._vertex_heading.tolist(), road._vertex_dh.tolist()
+        self.s = road.s.tolist()
+
+
 def _query_one(road: Road, x: float, y: float, yaw: float, prev: int, window: int):
     """Scalar fast path of :meth:`Road.query` for one pose with a window search.
 
     Returns (index, offset m, road_heading rad, angle rad wrapped, s m).
     """
-    n = len(road.points)
-    cand = np.arange(prev - window, prev + window + 1) % n
-    d = road.points[cand]
-    i = int(cand[(((d[:, 0] - x) ** 2) + ((d[:, 1] - y) ** 2)).argmin()])
+    fast = road.__dict__.get("_scalar")
+    if fast is None or fast.window != window:
+        fast = road._scalar = _ScalarRoad(road, window)
+    n = len(fast.px)
+    i = window_nearest(road.points, fast.padded, window, prev, x, y)
     best = None
     for j in ((i - 1) % n, i):
-        ax, ay = road.points[j]
-        dx, dy = road._seg[j]
-        L = road._seg_len[j]
+        ax, ay, dx, dy, L = fast.px[j], fast.py[j], fast.dx[j], fast.dy[j], fast.L[j]
         t = ((x - ax) * dx + (y - ay) * dy) / (L * L)
         t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
         px, py = ax + t * dx, ay + t * dy
@@ -298,8 +332,8 @@ def _query_one(road: Road, x: float, y: float, yaw: float, prev: int, window: in
         if best is None or dist2 < best[0]:
             cross = dx * (y - ay) - dy * (x - ax)
             off = math.copysign(math.sqrt(dist2), cross) if cross != 0 else 0.0
-            hd = road._vertex_heading[j] + t * road._vertex_dh[j]
-            best = (dist2, off, hd, road.s[j] + t * L)
+            hd = fast.vh[j] + t * fast.vdh[j]
+            best = (dist2, off, hd, fast.s[j] + t * L)
     _, off, hd, s = best
     ang = (hd - yaw + math.pi) % (2 * math.pi) - math.pi
     return i, off, hd, ang, s % road.length
