@@ -144,14 +144,58 @@ def test_feeder_state_round_trip_and_cycle(dataset):
 
 
 @pytest.mark.parametrize("width", [16, 120, 10])
-def test_mirror_rows_word_and_byte_paths(width):
+@pytest.mark.parametrize("rows", [[0, 3, 4], [3, 4, 5], [], [2]])
+def test_mirror_rows_block_and_scattered_paths(width, rows):
     from gvfrl.data.replay import _mirror_rows_
 
     rng = np.random.default_rng(0)
-    px = rng.integers(0, 256, (6, 1, 3, width), dtype=np.uint8)
-    rows = np.array([0, 3, 4])
+    px = rng.integers(0, 256, (6, 2, 3, width), dtype=np.uint8)
+    mask = np.isin(np.arange(6), rows)
     out = px.copy()
-    _mirror_rows_(out, rows)
+    _mirror_rows_(out, mask)
     expected = px.copy()
-    expected[rows] = px[rows, ..., ::-1]
+    expected[mask] = px[mask, ..., ::-1]
     assert np.array_equal(out, expected)
+
+
+def test_proportional_draw_equals_torchrl_sampler(dataset):
+    """The sampling fast path draws exactly the slots PrioritizedSampler.sample draws."""
+    from gvfrl.data.replay import _draw_proportional
+
+    replay = OfflineReplay(dataset, 100, flip=True)
+    rows = replay.transition_rows()
+    rho = torch.rand(rows.numel(), generator=torch.Generator().manual_seed(3)) + 0.05
+    replay.extend(replay.virtual_index(rows), rho=rho)
+    n = len(replay)
+    for zero_rho in (False, True):
+        if zero_rho:  # a stored rho = 0 takes the boundary-checking path
+            from gvfrl.data.replay import _write_rho
+            _write_rho(replay.buffer, torch.tensor([3, 4]), torch.zeros(2), "rho")
+        state = replay.generator.get_state()
+        ours = _draw_proportional(replay.buffer, n, 500, replay.generator)
+        replay.generator.set_state(state)
+        ref, _ = replay.buffer.sampler.sample(replay.buffer.storage, 500)
+        assert torch.equal(ours, ref)
+        if zero_rho:
+            assert not torch.isin(ours, torch.tensor([3, 4])).any()
+
+
+def test_sampled_batch_is_consistent_and_flipped_last(dataset):
+    """sample() orders flipped transitions last; every entry still matches its slot."""
+    replay = OfflineReplay(dataset, 200, flip=True)
+    rows = replay.transition_rows()
+    vindex = torch.cat([replay.virtual_index(rows, False), replay.virtual_index(rows, True)])
+    replay.extend(vindex, rho=torch.arange(1, vindex.numel() + 1, dtype=torch.float32))
+    batch = replay.sample(64)
+    stored = replay.stored()
+    assert torch.equal(batch["vindex"], stored["vindex"][batch["index"]])
+    assert torch.equal(batch["rho"], stored["rho"][batch["index"]])
+    fl = batch["vindex"] & 1
+    assert 0 < fl.sum() < 64 and torch.equal(fl, fl.sort().values)  # flipped ones last
+    ref = replay.gather(batch["vindex"])  # the general (scattered) path
+    for key in ("pixels", "speed", "last_action", "action", ("next", "pixels"), ("next", "cumulant")):
+        assert torch.equal(batch[key], ref[key])
+    rows = batch["vindex"] >> 1
+    plain = batch["vindex"] & 1 == 0
+    assert torch.equal(batch["next", "pixels"][plain], dataset["pixels"][rows[plain] + 1])
+    assert torch.equal(batch["pixels"][~plain], dataset["pixels"][rows[~plain]].flip(-1))

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import cv2
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -35,7 +36,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
 from .dataset import EXPECTED
-from .flip import flip_tensors_
+from .flip import NEGATED_KEYS, STEER_KEYS
 from .importance import ImportanceRatio
 
 __all__ = ["OfflineReplay", "TransitionReplay", "check_dataset", "DATASET_FIELDS"]
@@ -114,8 +115,7 @@ class _ReplayBase:
             raise RuntimeError(f"{type(self).__name__}.sample: the buffer is empty")
         if mode == "uniform":
             return torch.randint(n, (batch_size,), generator=self.generator)
-        index, _ = self.buffer.sampler.sample(self.buffer.storage, batch_size)
-        return index
+        return _draw_proportional(self.buffer, n, batch_size, self.generator)
 
     def state_dict(self) -> dict:
         """Buffer content (storage, sum tree, FIFO cursor) and the sampling RNG state."""
@@ -168,6 +168,29 @@ class OfflineReplay(_ReplayBase):
         # numpy view of the image memory map: np.take gathers rows without torch's
         # intra-op threading (robust on a busy CPU) and mirrors them in the same buffer.
         self._pixels_np = self._cols["pixels"].numpy()
+        # the low-dimensional fields packed in one in-memory float32 table (N, 5 + k):
+        # speed | last_action (2) | action (2) | cumulant (k): one gather per batch, and the
+        # flip is one multiplication by a row of signs (from gvfrl.data.flip's key sets)
+        parts = {"speed": self._cols["speed"][:, None], "last_action": self._cols["last_action"],
+                 "action": self._cols["action"],
+                 "cumulant": torch.stack([self._cols[k] for k in self.cumulant_keys], -1)}
+        self._low = torch.cat(list(parts.values()), 1).float().numpy()
+        # (t, t + 1) pairs as rows of overlapping read-only views: a transition's two images
+        # (and two low-dim rows) are one contiguous copy
+        self._pixel_pairs = _pairs_view(self._pixels_np)
+        self._low_pairs = _pairs_view(self._low)
+        self._low_cols, self._low_sign, start = {}, [], 0
+        for key, value in parts.items():
+            width = value.shape[1]
+            self._low_cols[key] = slice(start, start + width)
+            start += width
+            signs = [1.0] * width
+            if key in NEGATED_KEYS:
+                signs = [-1.0] * width
+            elif key in STEER_KEYS:
+                signs[0] = -1.0
+            self._low_sign += signs
+        self._low_sign = np.array(self._low_sign, np.float32)
         done = self._cols["done"].clone()
         done[-1] = True  # the last row has no successor
         self._has_next = ~done
@@ -201,40 +224,40 @@ class OfflineReplay(_ReplayBase):
         Returns a TensorDict [B] with ``pixels``, ``speed`` (B, 1), ``last_action``,
         ``action``, ``vindex`` and, with ``with_next``, ``("next", pixels | speed |
         last_action | cumulant | terminated | done)``. Flipped indices are mirrored.
+        With ``with_next`` the s and s' entries are views of one (B, 2, ...) gather (not
+        contiguous in the batch dimension). Flipped indices grouped at the end (as
+        :meth:`sample` orders them) are mirrored as one block; any order is accepted.
         """
-        vindex = vindex.long()
-        rows = vindex >> 1
-        n = rows.numel()
-        c = self._cols
-        take = torch.cat([rows, rows + 1]) if with_next else rows
-        flipped = (vindex & 1).bool() if self.flip else torch.zeros(n, dtype=torch.bool)
-        pixels = np.take(self._pixels_np, take.numpy(), axis=0)
-        if flipped.any():
-            _mirror_rows_(pixels, np.flatnonzero(np.tile(flipped.numpy(), 2 if with_next else 1)))
-        pixels = torch.from_numpy(pixels)
-        speed = c["speed"][take].unsqueeze(-1)
-        last_action = c["last_action"][take]
-        now = {"pixels": pixels[:n], "speed": speed[:n], "last_action": last_action[:n], "action": c["action"][rows]}
-        nxt = None
+        return self._gather(vindex.long(), with_next, {})
+
+    def _gather(self, vindex: torch.Tensor, with_next: bool, extra: dict) -> TensorDict:
+        rows = vindex.numpy() >> 1
+        n = len(rows)
         if with_next:
-            rows1 = rows + 1
-            nxt = {
-                "pixels": pixels[n:],
-                "speed": speed[n:],
-                "last_action": last_action[n:],
-                "cumulant": torch.stack([c[k][rows1] for k in self.cumulant_keys], dim=-1),
-            }
-        if flipped.any():  # pixels were mirrored above
-            flip_tensors_(now, flipped, skip=("pixels",))
-            if nxt is not None:
-                flip_tensors_(nxt, flipped, skip=("pixels",))
-        now["vindex"] = vindex
-        if nxt is not None:
+            pixels, low = self._pixel_pairs[rows], self._low_pairs[rows]  # (B, 2, ...)
+        else:
+            pixels, low = np.take(self._pixels_np, rows, axis=0), np.take(self._low, rows, axis=0)
+        if self.flip:
+            flipped = (vindex.numpy() & 1).astype(bool)
+            if flipped.any():
+                _mirror_rows_(pixels, flipped)
+                low[flipped] *= self._low_sign
+        col, t = self._low_cols, torch.from_numpy  # numpy views, then tensors: cheaper
+        if with_next:
+            pix0, low0, pix1, low1 = pixels[:, 0], low[:, 0], pixels[:, 1], low[:, 1]
+        else:
+            pix0, low0 = pixels, low
+        now = {"pixels": t(pix0), "speed": t(low0[:, col["speed"]]),
+               "last_action": t(low0[:, col["last_action"]]),
+               "action": t(low0[:, col["action"]]), "vindex": vindex, **extra}
+        if with_next:
             zeros = torch.zeros(n, 1, dtype=torch.bool)
-            nxt["terminated"] = zeros
-            nxt["done"] = zeros
-            now["next"] = TensorDict(nxt, batch_size=[n])
-        return TensorDict(now, batch_size=[n])
+            nxt = {"pixels": t(pix1), "speed": t(low1[:, col["speed"]]),
+                   "last_action": t(low1[:, col["last_action"]]),
+                   "cumulant": t(low1[:, col["cumulant"]]), "terminated": zeros, "done": zeros}
+            # every value is built here with batch size [n]: skip TensorDict's validation
+            now["next"] = TensorDict._new_unsafe(nxt, batch_size=torch.Size([n]))
+        return TensorDict._new_unsafe(now, batch_size=torch.Size([n]))
 
     # --------------------------------------------------------------- extend
     def extend(self, vindex: torch.Tensor, rho: torch.Tensor | None = None) -> torch.Tensor:
@@ -263,19 +286,23 @@ class OfflineReplay(_ReplayBase):
         The batch carries the gathered transitions plus ``rho`` and the storage slot
         ``index``.
         """
-        index = self._sample_index(batch_size, mode)
+        index = self._sample_index(batch_size, mode).numpy()
         # LazyTensorStorage keeps its content in a TensorDict; indexing its two columns
-        # directly skips building a TensorDict per batch.
+        # (as numpy views) directly skips building a TensorDict per batch.
         columns = getattr(self.buffer.storage, "_storage", None)
-        if not isinstance(columns, TensorDictBase):
-            columns = self.buffer.storage[index]
-            index_cols = slice(None)
+        if isinstance(columns, TensorDictBase):
+            vindex = columns.get("vindex").numpy()[index]
+            rho = columns.get(self.rho_key).numpy()[index]
         else:
-            index_cols = index
-        out = self.gather(columns.get("vindex")[index_cols], with_next=with_next)
-        out.set(self.rho_key, columns.get(self.rho_key)[index_cols])
-        out.set("index", index)
-        return out
+            picked = self.buffer.storage[torch.from_numpy(index)]
+            vindex, rho = picked.get("vindex").numpy(), picked.get(self.rho_key).numpy()
+        if self.flip:
+            # the draws are i.i.d.: ordering the batch with the flipped transitions last
+            # changes nothing but lets the gather mirror their images as one block
+            order = np.argsort(vindex & 1, kind="stable")
+            index, vindex, rho = index[order], vindex[order], rho[order]
+        t = torch.from_numpy
+        return self._gather(t(vindex), with_next, {self.rho_key: t(rho), "index": t(index)})
 
     def stored(self) -> TensorDict:
         """The current content (``vindex``, ``rho``) in storage order (a view)."""
@@ -299,19 +326,61 @@ class OfflineReplay(_ReplayBase):
             _write_rho(self.buffer, index, rho, self.rho_key)
 
 
-def _mirror_rows_(pixels: np.ndarray, rows: np.ndarray) -> None:
-    """Mirrors ``pixels[rows]`` left-right in place (last axis = image width).
+def _pairs_view(array: np.ndarray) -> np.ndarray:
+    """Read-only (N - 1, 2, ...) view of ``array`` (N, ...) whose row t is rows (t, t + 1)."""
+    return np.lib.stride_tricks.as_strided(
+        array, shape=(len(array) - 1, 2) + array.shape[1:],
+        strides=(array.strides[0],) + array.strides, writeable=False)
 
-    With a row width that is a multiple of 8 bytes, the reversal runs on 64-bit words
-    (reverse the word order, then byte-swap each word): 8x fewer strided element copies.
+
+def _mirror_rows_(pixels: np.ndarray, mask: np.ndarray) -> None:
+    """Mirrors the images ``pixels[mask]`` (B, ..., W) left-right in place.
+
+    A contiguous run of flipped images is one ``cv2.flip`` over its rows (as a 2-D image);
+    scattered ones are gathered, flipped and scattered back.
     """
-    if pixels.dtype == np.uint8 and pixels.shape[-1] % 8 == 0 and pixels.flags.c_contiguous:
-        words = pixels.view(np.uint64)
-        sub = words[rows]
-        sub.byteswap(inplace=True)
-        words[rows] = sub[..., ::-1]
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return
+    width = pixels.shape[-1]
+    if idx[-1] - idx[0] + 1 == len(idx) and pixels.flags.c_contiguous:
+        block = pixels[idx[0]:idx[-1] + 1].reshape(-1, width)
+        cv2.flip(block, 1, dst=block)
     else:
-        pixels[rows] = pixels[rows, ..., ::-1]
+        sub = pixels[idx]
+        flat = sub.reshape(-1, width)
+        cv2.flip(flat, 1, dst=flat)
+        pixels[idx] = sub
+
+
+def _draw_proportional(buffer: TensorDictReplayBuffer, n: int, batch_size: int,
+                       generator: torch.Generator) -> torch.Tensor:
+    """Storage slots drawn with probability priority / sum of priorities.
+
+    The same draw as ``PrioritizedSampler.sample`` with alpha = 1 (the same random numbers,
+    hence the same slots: tested), without the importance weights it also computes (beta = 0
+    makes them all 1) and their min-tree query, which cost more than the draw itself. Falls
+    back to the sampler where its sum tree is not the CPU one this relies on.
+    """
+    sampler = buffer.sampler
+    tree = getattr(sampler, "_sum_tree", None)
+    if (tree is None or not hasattr(sampler, "_min_tree")
+            or getattr(sampler, "device", torch.device("cpu")).type != "cpu"):
+        return sampler.sample(buffer.storage, batch_size)[0]
+    p_sum = tree.query(0, n)
+    if p_sum <= 0:
+        raise RuntimeError("rho-proportional sampling: every stored rho is 0")
+    mass = torch.rand(batch_size, generator=generator).numpy() * p_sum
+    index = torch.from_numpy(np.minimum(tree.scan_lower_bound(mass), n - 1))
+    if sampler._min_tree.query(0, n) > 0:  # no rho = 0 stored: every slot drawn is valid
+        return index
+    zero = torch.as_tensor(tree[index]) == 0
+    while zero.any():  # a draw on a slot boundary next to a rho = 0: step left, as torchrl
+        index = torch.where(zero, index - 1, index)
+        if (index < 0).any():
+            raise RuntimeError("rho-proportional sampling: no slot with rho > 0 found")
+        zero = torch.as_tensor(tree[index]) == 0
+    return index
 
 
 def _write_rho(buffer: TensorDictReplayBuffer, index: torch.Tensor, rho: torch.Tensor, rho_key: str) -> None:
