@@ -5,7 +5,9 @@
    (GVFLoss + BehaviorLoss, channels_last convolutions, fused Adam, no graph for s') against a
    straightforward eager PyTorch implementation of the same update kept here (separate
    forwards for s and s' with s' under no_grad, contiguous NCHW, default Adam), same
-   architecture, same run, steps alternated, fastest step of each kept.
+   architecture, same run, steps alternated, fastest step of each kept. Also gvfrl's update
+   with ``precision: bf16`` (bfloat16 autocast of the network forwards, float32 weights,
+   optimizer and loss arithmetic) against the same float32 baseline.
 2. Replay sampling: batches of 128 per second drawn proportionally to rho from a 500k
    OfflineReplay, with s and s' gathered (pixels, speed, last_action, action, cumulant, flip)
    from a memory-mapped synthetic 500k x 1 x 60 x 120 uint8 dataset written to /tmp and
@@ -117,11 +119,12 @@ def make_baseline(channels):
 
 
 # ------------------------------------------------------------------- gvfrl step
-def make_ours(light, fuse_next, channels_last=True):
+def make_ours(light, fuse_next, channels_last=True, autocast_dtype=None):
     pred = make_gvf_predictor(H, W, 8, light=light, channels_last=channels_last)
     disc = make_behavior_discriminator(H, W, light=light, channels_last=channels_last)
-    gl = GVFLoss(pred, gammas=GAMMAS, correction="resampling", rho_bar=1.0, fuse_next=fuse_next)
-    bl = BehaviorLoss(disc, UniformBox.jackal())
+    gl = GVFLoss(pred, gammas=GAMMAS, correction="resampling", rho_bar=1.0, fuse_next=fuse_next,
+                 autocast_dtype=autocast_dtype)
+    bl = BehaviorLoss(disc, UniformBox.jackal(), autocast_dtype=autocast_dtype)
     opt_g = torch.optim.Adam(gl.parameters(), lr=1e-4, fused=True)
     opt_d = torch.optim.Adam(bl.parameters(), lr=1e-4, fused=True)
 
@@ -177,15 +180,18 @@ def bench_updates(seconds):
     for label, channels, light in (("paper", PAPER_CHANNELS, False), ("light", LIGHT_CHANNELS, True)):
         torch.manual_seed(0)
         steppers = [make_baseline(channels), make_ours(light, fuse_next=False),
-                    make_ours(light, fuse_next=False, channels_last=False)]
+                    make_ours(light, fuse_next=False, channels_last=False),
+                    make_ours(light, fuse_next=False, autocast_dtype=torch.bfloat16)]
         if light:  # one forward over s and s' (GVFLoss(fuse_next=True)), for the record
             steppers.append(make_ours(light, fuse_next=True))
         rates = alternated_rates(steppers, seconds)
         emit(f"gvf_train_steps_per_s_{label}", rates[1], "steps/s", rates[0])
+        # precision: bf16 (bfloat16 autocast of the networks; AMX on recent Xeons)
+        emit(f"gvf_train_steps_per_s_{label}_bf16", rates[3], "steps/s", rates[0])
         # ablation: gvfrl's update with NCHW (contiguous) convolutions, baseline = channels_last
         emit(f"gvf_train_steps_per_s_{label}_contiguous_vs_channels_last", rates[2], "steps/s", rates[1])
         if light:
-            emit(f"gvf_train_steps_per_s_{label}_fuse_next", rates[3], "steps/s", rates[0])
+            emit(f"gvf_train_steps_per_s_{label}_fuse_next", rates[4], "steps/s", rates[0])
 
 
 # ------------------------------------------------------------------- sampling

@@ -202,3 +202,52 @@ def test_bad_inputs_raise_clearly():
     loss = GVFLoss(linear_predictor(), gammas=GAMMAS, correction="none")
     with pytest.raises(KeyError, match="cumulant"):
         loss(batch().exclude(("next", "cumulant")))
+
+
+def _image_batch(h, w, seed=0):
+    g = torch.Generator().manual_seed(seed)
+
+    def state():
+        return {"pixels": torch.randint(0, 256, (B, 1, h, w), dtype=torch.uint8, generator=g),
+                "speed": torch.rand(B, 1, generator=g), "last_action": torch.rand(B, 2, generator=g)}
+
+    return TensorDict(
+        {**state(), "action": torch.rand(B, 2, generator=g), "rho": torch.ones(B),
+         "next": {**state(), "cumulant": torch.rand(B, 2, generator=g) * 2 - 1,
+                  "terminated": torch.zeros(B, 1, dtype=torch.bool)}}, [B])
+
+
+def test_bf16_autocast_matches_fp32_within_bfloat16_precision():
+    """precision: bf16 changes only the networks' arithmetic: the loss, the outputs' dtype and
+    the gradient direction stay those of float32 within bfloat16's ~3 significant digits."""
+    h, w = 16, 32
+    torch.manual_seed(0)
+    pred = make_gvf_predictor(h, w, 8, light=True)
+    disc = make_behavior_discriminator(h, w, light=True)
+    td = _image_batch(h, w)
+    results = {}
+    for dtype in (None, torch.bfloat16):
+        gvf = GVFLoss(pred, gammas=[0.0, 0.5, 0.9, 0.95], correction="weighting", autocast_dtype=dtype)
+        beh = BehaviorLoss(disc, UniformBox.jackal(), autocast_dtype=dtype)
+        pred.zero_grad(set_to_none=True)
+        disc.zero_grad(set_to_none=True)
+        out = gvf(td.clone())
+        out["loss_gvf"].backward()
+        torch.manual_seed(1)  # the same relabelling draw
+        bout = beh(td.clone())
+        bout["loss_behavior"].backward()
+        assert out["loss_gvf"].dtype == torch.float32 and bout["loss_behavior"].dtype == torch.float32
+        grads = torch.cat([p.grad.flatten() for p in [*pred.parameters(), *disc.parameters()]])
+        results[dtype] = (out["loss_gvf"].item(), bout["loss_behavior"].item(), grads)
+    (l32, b32, g32), (l16, b16, g16) = results[None], results[torch.bfloat16]
+    assert l16 == pytest.approx(l32, rel=3e-2) and b16 == pytest.approx(b32, rel=3e-2)
+    assert l16 != l32  # bf16 really ran
+    assert torch.nn.functional.cosine_similarity(g32, g16, dim=0) > 0.99
+    with pytest.raises(ValueError, match="autocast_dtype"):
+        GVFLoss(pred, gammas=[0.5], autocast_dtype=torch.float64)
+
+
+def test_trainer_precision_is_validated():
+    from gvfrl.gvf.trainer import GVFTrainConfig
+    with pytest.raises(ValueError, match="GVFTrainConfig.precision"):
+        GVFTrainConfig(precision="fp16")

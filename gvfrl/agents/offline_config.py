@@ -41,6 +41,7 @@ class GVFSection:
     channels_last: bool = True
     fused_adam: bool = True
     fuse_next: bool = False
+    precision: str = "fp32"  # fp32 | bf16 (autocast; see GVFTrainConfig)
     image_hw: list = field(default_factory=lambda: [60, 120])
     log_every: int = 100
     checkpoint_every: int = 10_000

@@ -43,6 +43,7 @@ from ..data.replay import OfflineReplay
 from ..modules.networks import make_behavior_discriminator, make_gvf_predictor
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
+from ..objectives.precision import precision_dtype
 from .feeders import OfflineFeeder
 from .policies import LastActionGaussian, UniformBox
 from ..training_utils import make_adam, rng_state as _rng_state, set_rng_state as _set_rng_state
@@ -80,6 +81,9 @@ class GVFTrainConfig:
         channels_last: NHWC convolutions [speed].
         fused_adam: fused Adam kernels [speed].
         fuse_next: one predictor forward over s and s' [speed; default off, see GVFLoss].
+        precision: "fp32" (default) or "bf16": the networks' forwards (and so backwards)
+            under bfloat16 autocast, weights, optimizer and loss arithmetic in float32
+            [speed: 2-2.8x the update rate on CPUs with AMX; numerics differ slightly].
         image_hw: image size (H, W) [Jackal 60x120].
         seed: global seed.
         log_every: CSV logging period in updates.
@@ -111,6 +115,7 @@ class GVFTrainConfig:
     channels_last: bool = True
     fused_adam: bool = True
     fuse_next: bool = False
+    precision: str = "fp32"
     image_hw: Sequence[int] = (60, 120)
     seed: int = 0
     log_every: int = 100
@@ -135,6 +140,7 @@ class GVFTrainConfig:
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"GVFTrainConfig.{name} has an invalid value: {getattr(self, name)!r}")
+        precision_dtype(self.precision, "GVFTrainConfig.precision")
         if self.correction not in ("resampling", "weighting", "none"):
             raise ValueError(f"GVFTrainConfig.correction must be resampling/weighting/none, got {self.correction!r}")
 
@@ -186,8 +192,10 @@ class GVFTrainer:
             correction=config.correction,
             scale_cumulant=config.scale_cumulant,
             fuse_next=config.fuse_next,
+            autocast_dtype=precision_dtype(config.precision),
         )
-        self.behavior_loss = BehaviorLoss(discriminator, self.proposal)
+        self.behavior_loss = BehaviorLoss(discriminator, self.proposal,
+                                          autocast_dtype=precision_dtype(config.precision))
         self.gvf_optim = make_adam(self.gvf_loss.parameters(), config.lr_gvf, config.fused_adam)
         self.behavior_optim = make_adam(self.behavior_loss.parameters(), config.lr_behavior, config.fused_adam)
         self.step = 0

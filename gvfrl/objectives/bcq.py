@@ -44,6 +44,8 @@ from torch import nn
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _cache_values, distance_loss, ValueEstimators
 
+from .precision import check_autocast_dtype
+
 __all__ = ["BCQLoss"]
 
 _EXTRACTOR_LOSSES = ("vae", "qvalue", "actor")
@@ -188,8 +190,7 @@ class BCQLoss(LossModule):
         bad = [name for name in extractor_losses if name not in _EXTRACTOR_LOSSES]
         if bad:
             raise ValueError(f"BCQLoss: extractor_losses entries must be in {_EXTRACTOR_LOSSES}, got {bad}")
-        if autocast_dtype not in (None, torch.bfloat16, torch.float16):
-            raise ValueError(f"BCQLoss: autocast_dtype must be None, torch.bfloat16 or torch.float16, got {autocast_dtype}")
+        check_autocast_dtype("BCQLoss", autocast_dtype)
         if autocast_scope not in ("target", "all"):
             raise ValueError(f"BCQLoss: autocast_scope must be 'target' or 'all', got {autocast_scope!r}")
         self.autocast_dtype = autocast_dtype

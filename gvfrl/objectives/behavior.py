@@ -23,6 +23,7 @@ from torch.nn import functional as F
 from torchrl.objectives.common import LossModule
 
 from .gvf import reduce_per_sample
+from .precision import autocast, check_autocast_dtype
 
 __all__ = ["BehaviorLoss"]
 
@@ -40,6 +41,9 @@ class BehaviorLoss(LossModule):
         proposal_fraction (float): fraction of the batch whose action is replaced by a
             proposal sample and labelled 0 (paper: one half).
         reduction (str): "mean" (default), "sum" or "none".
+        autocast_dtype (torch.dtype, optional): run the discriminator under
+            ``torch.autocast`` with this dtype; the logits are cast back to float32 before
+            the loss. Default ``None``: plain float32.
 
     Returns (forward): a TensorDict with ``loss_behavior`` and detached diagnostics:
     ``accuracy`` (fraction classified right at threshold 0.5), ``g_data`` (mean g on the
@@ -77,8 +81,11 @@ class BehaviorLoss(LossModule):
         *,
         proposal_fraction: float = 0.5,
         reduction: str = "mean",
+        autocast_dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
+        check_autocast_dtype("BehaviorLoss", autocast_dtype)
+        self.autocast_dtype = autocast_dtype
         if not hasattr(discriminator, "in_keys"):
             raise TypeError("BehaviorLoss: discriminator must be a TensorDictModule (with in_keys/out_keys)")
         if not callable(getattr(proposal, "sample", None)):
@@ -145,7 +152,8 @@ class BehaviorLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """BCE-with-logits loss on the relabelled minibatch."""
         batch = self.relabel(tensordict)
-        with self.discriminator_params.to_module(self.discriminator):
+        with self.discriminator_params.to_module(self.discriminator), \
+                autocast(self.autocast_dtype, batch.device or "cpu"):
             batch = self.discriminator(batch)
         logit = batch.get(self.tensor_keys.logit)
         logit = logit.reshape(batch.shape).to(torch.float32)

@@ -43,6 +43,8 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from .precision import autocast, check_autocast_dtype
+
 __all__ = ["GVFLoss", "CORRECTIONS"]
 
 CORRECTIONS = ("resampling", "weighting", "none")
@@ -81,6 +83,10 @@ class GVFLoss(LossModule):
             because backward then runs over both halves (bench/bench_gvf.py measures both).
         loss_function (str): "l2" (squared TD error, default), "l1" or "smooth_l1".
         reduction (str): "mean" (default), "sum" or "none".
+        autocast_dtype (torch.dtype, optional): run the predictor's forwards under
+            ``torch.autocast`` with this dtype (``torch.bfloat16``: AMX on recent CPUs);
+            the predictions are cast back to float32 before the TD target and error.
+            Default ``None``: plain float32.
 
     Returns (forward): a TensorDict with ``loss_gvf`` and detached diagnostics:
     ``td_errors`` (n_phi,) mean squared TD error of each prediction over the batch, ``rho_bar``
@@ -146,8 +152,11 @@ class GVFLoss(LossModule):
         fuse_next: bool = False,
         loss_function: str = "l2",
         reduction: str = "mean",
+        autocast_dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
+        check_autocast_dtype("GVFLoss", autocast_dtype)
+        self.autocast_dtype = autocast_dtype
         gammas_t = torch.as_tensor(list(gammas), dtype=torch.float32)
         if gammas_t.ndim != 1 or gammas_t.numel() == 0:
             raise ValueError(f"GVFLoss: gammas must be a non-empty sequence, got {gammas!r}")
@@ -222,9 +231,9 @@ class GVFLoss(LossModule):
         missing = [k for k in self.predictor.in_keys if k not in td.keys(True)]
         if missing:
             raise KeyError(f"GVFLoss: state keys {missing} missing from the input tensordict")
-        with params.to_module(self.predictor):
+        with params.to_module(self.predictor), autocast(self.autocast_dtype, td.device or "cpu"):
             td = self.predictor(td)
-        return td.get(self.tensor_keys.phi)
+        return td.get(self.tensor_keys.phi).to(torch.float32)
 
     def _phi_s_and_next(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         next_td = tensordict.get("next", None)
