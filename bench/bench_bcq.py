@@ -11,8 +11,12 @@ Figures (one JSON line each):
   same sizes, the project's Fig. 10 extractor ``gvfrl.modules.ImageStateEncoder`` (paper-sized:
   4 stride-2 convs 32-64-64-128, 4099 features) on both sides.
 
-Baseline (``baseline_kind`` in the JSON): d3rlpy 2.8.1 pins ``gymnasium==1.0.0`` and would
-downgrade our gymnasium 1.4, so it is not installed. The baseline is a straightforward eager
+- ``bcq_updates_per_s_*_vs_d3rlpy``: the same figures against d3rlpy 2.8.1's BCQ configured
+  the same (``bench/d3rlpy_bcq.py``), run right after ours in its own environment
+  ``.venv-d3rlpy`` (``make bench-d3rlpy``; d3rlpy pins ``gymnasium==1.0.0``, so it cannot share
+  the project's). Skipped, with a note, when that environment is missing.
+
+In-process baseline (``baseline_kind`` in the JSON): a straightforward eager
 PyTorch BCQ update mirroring the reference code (sfujim/BCQ) and d3rlpy's structure: separate
 actor, critic and VAE networks with their own optimizers (plain ``torch.optim.Adam``), separate
 forwards and backwards per term, the state repeated before the networks in the target (so with
@@ -31,7 +35,9 @@ import argparse
 import copy
 import json
 import math
+import subprocess
 import time
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -247,8 +253,19 @@ def measure(image: bool, seconds: float, rounds: int, autocast: bool = False) ->
 
 BASELINE_KIND = (
     "eager PyTorch reference-style BCQ (separate networks/optimizers/backwards, state repeated "
-    "before the networks, per-network encoders as d3rlpy); d3rlpy 2.8.1 not installed: it pins gymnasium==1.0.0"
+    "before the networks, per-network encoders as d3rlpy)"
 )
+D3RLPY_PYTHON = Path(__file__).resolve().parents[1] / ".venv-d3rlpy" / "bin" / "python"
+
+
+def d3rlpy_rates(python: Path, threads: int, quick: bool) -> dict[str, dict]:
+    """Figures of bench/d3rlpy_bcq.py run with ``python`` (d3rlpy's environment)."""
+    cmd = [str(python), str(Path(__file__).with_name("d3rlpy_bcq.py")), "--threads", str(threads)]
+    if quick:
+        cmd.append("--quick")
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
+    return {x["name"].removeprefix("d3rlpy_bcq_updates_per_s_"): x for x in lines}
 
 
 def main() -> None:
@@ -256,6 +273,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="shorter timing windows")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (default 1: on the shared 2-core machine 2 threads oversubscribe)")
+    parser.add_argument("--d3rlpy-python", default=str(D3RLPY_PYTHON),
+                        help="python of the environment with d3rlpy (make bench-d3rlpy)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     secs = 1.5 if args.quick else 4.0
@@ -264,8 +283,10 @@ def main() -> None:
         ("bcq_updates_per_s_psi_bf16_target", False, True, secs, 2),
         ("bcq_updates_per_s_e2e_image", True, False, secs, 1),
     )
+    ours = {}
     for name, image, autocast, window, rounds in figures:
         r = measure(image, window, rounds, autocast)
+        ours[name] = r["ours"]
         line = {
             "name": name, "value": round(r["ours"], 2), "unit": "updates/s", "baseline": round(r["baseline"], 2),
             "ratio": round(r["ours"] / r["baseline"], 2), "baseline_kind": BASELINE_KIND,
@@ -278,6 +299,18 @@ def main() -> None:
                           "obs": "1x60x120 uint8 + speed + last_action, ImageStateEncoder" if image else "psi 11",
                           "threads": args.threads}
         print(json.dumps(line), flush=True)
+    python = Path(args.d3rlpy_python)
+    if not python.exists():
+        print(json.dumps({"name": "bcq_vs_d3rlpy", "skipped": f"{python} missing: run make bench-d3rlpy"}))
+        return
+    d3 = d3rlpy_rates(python, args.threads, args.quick)
+    for name, key in (("bcq_updates_per_s_psi", "psi"), ("bcq_updates_per_s_psi_bf16_target", "psi"),
+                      ("bcq_updates_per_s_e2e_image", "e2e_image")):
+        base = d3[key]["value"]
+        print(json.dumps({"name": f"{name}_vs_d3rlpy", "value": round(ours[name], 2), "unit": "updates/s",
+                          "baseline": base, "ratio": round(ours[name] / base, 2),
+                          "baseline_kind": f"d3rlpy {d3[key]['d3rlpy']} BCQ (bench/d3rlpy_bcq.py), float32",
+                          "threads": args.threads}), flush=True)
 
 
 if __name__ == "__main__":
