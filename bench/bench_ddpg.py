@@ -3,9 +3,11 @@
 Prints one JSON line per figure:
 
 * ``env_fps_collector``: frames/s of the training collector (``torchrl.collectors.Collector``,
-  frames_per_batch 1, GymWrapper(TorcsLikeEnv) + InitTracker, psi + actor + OU policy);
-  baseline = the bare gymnasium env stepped with a constant action (the simulator alone), so
-  the ratio is the share of the simulator's speed left after the policy and the collector.
+  frames_per_batch 1 as the paper's one update per frame, GymWrapper(TorcsLikeEnv) +
+  InitTracker, psi + actor + OU policy, channels_last, ``trust_policy``); baseline = the
+  sota-implementations/ddpg pattern: ``Collector(env, policy)`` with its defaults, NCHW
+  networks. ``env_fps_collector_vs_bare_env``: the same against the bare gymnasium env stepped
+  with a constant action (the share of the simulator's speed left after policy and collector).
 * ``gvf_ddpg_updates_per_s``: one full GVF-DDPG update (GVF TD step on a rho batch,
   discriminator step, DDPG step, soft target update) as :meth:`OnlineDDPGAgent.update` runs it;
   baseline = the same networks and losses driven the way sota-implementations/ddpg/ddpg.py
@@ -13,8 +15,10 @@ Prints one JSON line per figure:
   TensorDict batch, separate critic then actor backward passes, ``.item()`` per loss, and
   psi(s), psi(s') computed by two separate predictor calls. Target: ratio >= 1.5.
 * ``ddpg_image_updates_per_s``: the same comparison for DDPG-Image.
+* ``*_updates_per_s_bf16``: ours with ``algo.precision=bf16`` (convolutions under bfloat16
+  autocast) against the same float32 baseline.
 
-Options: ``--batch`` (default 128, the batch of the runs), ``--updates`` (default 3 timed updates after 2 warm-up),
+Options: ``--batch`` (default 128, the batch of the runs), ``--updates`` (default 5 alternated rounds after 2 warm-up, fastest kept),
 ``--frames`` (collector frames, default 60), ``--light`` (light conv channels), ``--threads``.
 """
 
@@ -62,9 +66,10 @@ def fake_transitions(n, lowdim=False, seed=0):
                        "next": TensorDict(nxt, [n])}, [n])
 
 
-def build(agent_name, fast, args):
+def build(agent_name, fast, args, precision="fp32"):
     cfg = OmegaConf.structured(DDPGAlgoConfig(agent=agent_name, batch_size=args.batch, warmup=args.batch,
-                                              capacity=1024, light=args.light, channels_last=fast, fused_adam=fast))
+                                              capacity=1024, light=args.light, channels_last=fast, fused_adam=fast,
+                                              precision=precision))
     torch.manual_seed(0)
     agent = OnlineDDPGAgent(cfg, 100.0)
     replay = TransitionReplay(1024, importance=agent.importance(), generator=torch.Generator().manual_seed(0))
@@ -112,21 +117,41 @@ def baseline_update(agent: OnlineDDPGAgent, replay: TransitionReplay):
     agent.target_updater.step()
 
 
-def time_updates(fn, n_warm, n):
-    for _ in range(n_warm):
-        fn()
-    t = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return n / (time.perf_counter() - t)
+def best_rates(fns, n_warm, rounds):
+    """Updates/s of each function from its fastest update, the functions alternated round by
+    round so that a noisy shared CPU loads them alike (as bench_gvf)."""
+    for fn in fns:
+        for _ in range(n_warm):
+            fn()
+    best = [float("inf")] * len(fns)
+    for _ in range(rounds):
+        for k, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t)
+    return [1.0 / b for b in best]
 
 
 def bench_updates(agent_name, args):
     fast_agent, fast_rb = build(agent_name, True, args)
     base_agent, base_rb = build(agent_name, False, args)
-    fast = time_updates(lambda: fast_agent.update(fast_rb), 2, args.updates)
-    base = time_updates(lambda: baseline_update(base_agent, base_rb), 2, args.updates)
+    bf_agent, bf_rb = build(agent_name, True, args, precision="bf16")
+    fast, base, bf16 = best_rates([lambda: fast_agent.update(fast_rb), lambda: baseline_update(base_agent, base_rb),
+                                   lambda: bf_agent.update(bf_rb)], 2, args.updates)
     emit(f"{agent_name}_updates_per_s", fast, "updates/s", base)
+    emit(f"{agent_name}_updates_per_s_bf16", bf16, "updates/s", base)
+
+
+def _collector_fps(collector, frames):
+    it = iter(collector)
+    for _ in range(10):
+        next(it)
+    t = time.perf_counter()
+    for _ in range(frames):
+        next(it)
+    fps = frames / (time.perf_counter() - t)
+    collector.shutdown()
+    return fps
 
 
 def bench_collector(args):
@@ -140,26 +165,27 @@ def bench_collector(args):
         if term or trunc:
             raw.reset()
     raw_fps = args.frames / (time.perf_counter() - t)
-    cfg = OmegaConf.structured(DDPGAlgoConfig(light=args.light))
-    agent = OnlineDDPGAgent(cfg, 100.0)
-    env = make_online_env(env_cfg, seed=0)
-    collector = Collector(env, agent.exploration_policy(env.action_spec), frames_per_batch=1,
-                          total_frames=args.frames + 10, trust_policy=True)
-    it = iter(collector)
-    for _ in range(10):
-        next(it)
-    t = time.perf_counter()
-    for _ in range(args.frames):
-        next(it)
-    fps = args.frames / (time.perf_counter() - t)
-    collector.shutdown()
-    emit("env_fps_collector", fps, "frames/s", raw_fps)
+    rates = {}
+    for side in ("ours", "sota", "ours", "sota"):  # alternated, best kept
+        fast = side == "ours"
+        torch.manual_seed(0)
+        agent = OnlineDDPGAgent(OmegaConf.structured(DDPGAlgoConfig(light=args.light, channels_last=fast)), 100.0)
+        env = make_online_env(env_cfg, seed=0)
+        policy = agent.exploration_policy(env.action_spec)
+        # ours: the training collector (gvfrl.agents.ddpg); sota: Collector(env, policy) with
+        # its defaults, as sota-implementations/ddpg builds it, on the NCHW networks
+        kw = dict(trust_policy=True) if fast else {}
+        fps = _collector_fps(Collector(env, policy, frames_per_batch=1, total_frames=args.frames + 10, **kw),
+                             args.frames)
+        rates[side] = max(rates.get(side, 0.0), fps)
+    emit("env_fps_collector", rates["ours"], "frames/s", rates["sota"])
+    emit("env_fps_collector_vs_bare_env", rates["ours"], "frames/s", raw_fps)
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=128)
-    p.add_argument("--updates", type=int, default=3)
+    p.add_argument("--updates", type=int, default=5, help="alternated rounds (fastest update kept)")
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--light", action="store_true")
     p.add_argument("--threads", type=int, default=1)

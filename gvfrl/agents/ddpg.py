@@ -53,6 +53,7 @@ from torchrl.record.loggers import CSVLogger
 from ..data.importance import ImportanceRatio
 from ..data.replay import TransitionReplay
 from ..gvf.policies import LastActionGaussian, UniformBox
+from ..objectives.precision import autocast, precision_dtype
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
 from ..training_utils import make_adam, rng_state, save_atomic, set_rng_state, truncate_csv_logs
@@ -101,6 +102,7 @@ class OnlineDDPGAgent(torch.nn.Module):
         h, w = IMAGE_HW
         self.n_phi = len(cfg.cumulants) * len(cfg.gammas)
         self.predictor = self.discriminator = None
+        self.low_precision = low_precision = precision_dtype(cfg.precision, "algo.precision")
         if self.is_gvf:
             self.predictor, self.discriminator = make_gvf_modules(
                 h, w, self.n_phi, speed_scale=self.speed_scale, light=cfg.light, channels_last=cfg.channels_last)
@@ -108,13 +110,14 @@ class OnlineDDPGAgent(torch.nn.Module):
             self.proposal = UniformBox(list(cfg.eta_low), list(cfg.eta_high))
             self.target_policy = LastActionGaussian(list(cfg.tau_std))
             self.gvf_loss = GVFLoss(self.predictor, gammas=list(cfg.gammas), n_cumulants=len(cfg.cumulants),
-                                    correction="resampling", scale_cumulant=cfg.scale_cumulant)
-            self.behavior_loss = BehaviorLoss(self.discriminator, self.proposal)
+                                    correction="resampling", scale_cumulant=cfg.scale_cumulant,
+                                    autocast_dtype=low_precision)
+            self.behavior_loss = BehaviorLoss(self.discriminator, self.proposal, autocast_dtype=low_precision)
             self.gvf_optim = make_adam(self.gvf_loss.parameters(), cfg.lr_gvf, cfg.fused_adam)
             self.behavior_optim = make_adam(self.behavior_loss.parameters(), cfg.lr_behavior, cfg.fused_adam)
         self.actor, self.critic = make_actor_critic(
             cfg.agent, n_psi=self.n_phi + 3, height=h, width=w, hidden=list(cfg.hidden), light=cfg.light,
-            channels_last=cfg.channels_last, speed_scale=self.speed_scale)
+            channels_last=cfg.channels_last, speed_scale=self.speed_scale, autocast_dtype=low_precision)
         self.ddpg_loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True)
         self.ddpg_loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = SoftUpdate(self.ddpg_loss, tau=cfg.target_tau)
@@ -147,8 +150,9 @@ class OnlineDDPGAgent(torch.nn.Module):
         pix = torch.cat([batch.get("pixels"), nxt.get("pixels")], 0)
         speed = torch.cat([batch.get("speed"), nxt.get("speed")], 0)
         last = torch.cat([batch.get("last_action"), nxt.get("last_action")], 0)
-        phi = self.predictor.module(pix, speed, last)
-        psi = psi_from_phi(phi, last, speed, self.speed_scale)
+        with autocast(self.low_precision, pix.device):
+            phi = self.predictor.module(pix, speed, last)
+        psi = psi_from_phi(phi.to(torch.float32), last, speed, self.speed_scale)
         n = batch.shape[0]
         return psi[:n], psi[n:]
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
+from ..objectives.precision import PRECISIONS
+
 __all__ = ["DDPGAlgoConfig", "AGENTS", "PSI_MODES", "register_configs", "check_algo_config"]
 
 #: The agent families: GVF-DDPG (psi state), DDPG on pixels, DDPG on pixels + [alpha, beta].
@@ -55,6 +57,9 @@ class DDPGAlgoConfig:
         light: light conv channels (8, 16, 16, 32) instead of paper-sized [choice, CPU].
         channels_last: NHWC convolutions [speed].
         fused_adam: fused/foreach Adam [speed].
+        precision: "fp32" (default) or "bf16": the convolutions (GVF predictor and
+            discriminator; DDPG-Image/LowDim actor and critic encoders) under bfloat16 autocast,
+            weights, optimizers and loss arithmetic in float32 [speed: AMX CPUs].
         share_uniform_batch: the behavior and the DDPG updates use the same uniformly drawn
             batch [choice, saves one sampling per step].
         eval_every: frames between evaluations on the test tracks (0 = only at the end).
@@ -98,6 +103,7 @@ class DDPGAlgoConfig:
     light: bool = False
     channels_last: bool = True
     fused_adam: bool = True
+    precision: str = "fp32"
     share_uniform_batch: bool = True
     eval_every: int = 10_000
     eval_max_steps: int = 300
@@ -117,6 +123,8 @@ def check_algo_config(cfg) -> None:
         bad("agent", f"must be one of {AGENTS}")
     if cfg.psi_mode not in PSI_MODES:
         bad("psi_mode", f"must be one of {PSI_MODES}")
+    if cfg.precision not in PRECISIONS:
+        bad("precision", f"must be one of {sorted(PRECISIONS)}")
     if not cfg.gammas or not all(0.0 <= float(g) < 1.0 for g in cfg.gammas):
         bad("gammas", "must be a non-empty list of values in [0, 1)")
     if len(cfg.cumulants) < 1:

@@ -38,6 +38,8 @@ from ..modules.networks import (
     mlp,
 )
 
+from ..objectives.precision import autocast, check_autocast_dtype
+
 __all__ = [
     "SpeedScaled",
     "PsiActor",
@@ -119,20 +121,28 @@ def _encoder(height: int, width: int, light: bool, channels_last: bool, n_lowdim
 
 
 class _ImageFeatures(nn.Module):
-    """Fig. 10 features of [pixels, speed * scale, last_action (, lowdim)]."""
+    """Fig. 10 features of [pixels, speed * scale, last_action (, lowdim)].
 
-    def __init__(self, height, width, light, channels_last, speed_scale, n_extra):
+    ``autocast_dtype`` (e.g. ``torch.bfloat16``) runs the convolutions under
+    ``torch.autocast``; the features are cast back to float32 for the heads and the loss.
+    """
+
+    def __init__(self, height, width, light, channels_last, speed_scale, n_extra, autocast_dtype=None):
         super().__init__()
+        check_autocast_dtype(type(self).__name__, autocast_dtype)
         self.encoder = _encoder(height, width, light, channels_last, 3 + n_extra)
         self.speed_scale = float(speed_scale)
         self.n_extra = n_extra
+        self.autocast_dtype = autocast_dtype
 
     def features(self, pixels, speed, last_action, extra=None):
         lowdim = [speed * self.speed_scale, last_action]
         if self.n_extra:
             lowdim.append(extra)
         low = torch.cat(lowdim, dim=-1).to(torch.float32)
-        return torch.cat([self.encoder.image_features(pixels), low], dim=-1)
+        with autocast(self.autocast_dtype, pixels.device):
+            image = self.encoder.image_features(pixels)
+        return torch.cat([image.to(torch.float32), low], dim=-1)
 
 
 class ImageActor(_ImageFeatures):
@@ -145,11 +155,13 @@ class ImageActor(_ImageFeatures):
         speed_scale: 1 / max_speed_kmh.
         n_extra: extra observation values appended to the features (2 for LowDim's
             [alpha, beta], 0 for DDPG-Image).
+        autocast_dtype: run the convolutions under ``torch.autocast`` (None: float32).
     """
 
     def __init__(self, height: int, width: int, hidden: Sequence[int] = (256, 256), *, light: bool = False,
-                 channels_last: bool = True, speed_scale: float = 0.01, n_extra: int = 0, action_dim: int = 2) -> None:
-        super().__init__(height, width, light, channels_last, speed_scale, n_extra)
+                 channels_last: bool = True, speed_scale: float = 0.01, n_extra: int = 0, action_dim: int = 2,
+                 autocast_dtype: torch.dtype | None = None) -> None:
+        super().__init__(height, width, light, channels_last, speed_scale, n_extra, autocast_dtype)
         self.net = mlp([self.encoder.out_features, *hidden, action_dim])
         init_actor_output(self.net[-1])
 
@@ -162,8 +174,9 @@ class ImageCritic(_ImageFeatures):
     """DDPG-Image / DDPG-LowDim critic (Fig. 21): [features, a] -> MLP -> Q."""
 
     def __init__(self, height: int, width: int, hidden: Sequence[int] = (256, 256), *, light: bool = False,
-                 channels_last: bool = True, speed_scale: float = 0.01, n_extra: int = 0, action_dim: int = 2) -> None:
-        super().__init__(height, width, light, channels_last, speed_scale, n_extra)
+                 channels_last: bool = True, speed_scale: float = 0.01, n_extra: int = 0, action_dim: int = 2,
+                 autocast_dtype: torch.dtype | None = None) -> None:
+        super().__init__(height, width, light, channels_last, speed_scale, n_extra, autocast_dtype)
         self.net = mlp([self.encoder.out_features + action_dim, *hidden, 1])
 
     def forward(self, pixels, speed, last_action, *rest):
@@ -189,13 +202,15 @@ def make_gvf_modules(height: int, width: int, n_phi: int, *, speed_scale: float,
 
 def make_actor_critic(agent: str, *, n_psi: int = 0, height: int = 64, width: int = 128,
                       hidden: Sequence[int] = (256, 256), light: bool = False, channels_last: bool = True,
-                      speed_scale: float = 0.01) -> tuple[TensorDictModule, ValueOperator]:
+                      speed_scale: float = 0.01, autocast_dtype: torch.dtype | None = None
+                      ) -> tuple[TensorDictModule, ValueOperator]:
     """Actor (writes ``action``) and critic (writes ``state_action_value``) of an agent.
 
     Args:
         agent: "gvf_ddpg" (inputs ``psi``), "ddpg_image" (pixels, speed, last_action) or
             "ddpg_lowdim" (also ``lowdim``).
         n_psi: length of psi (GVF-DDPG only).
+        autocast_dtype: image agents' convolutions under ``torch.autocast`` (None: float32).
     """
     hidden = [int(h) for h in hidden]
     if agent == "gvf_ddpg":
@@ -208,7 +223,8 @@ def make_actor_critic(agent: str, *, n_psi: int = 0, height: int = 64, width: in
         raise ValueError(f"make_actor_critic: unknown agent {agent!r}")
     n_extra = 2 if agent == "ddpg_lowdim" else 0
     keys = [*STATE_KEYS] + (["lowdim"] if n_extra else [])
-    kw = dict(light=light, channels_last=channels_last, speed_scale=speed_scale, n_extra=n_extra)
+    kw = dict(light=light, channels_last=channels_last, speed_scale=speed_scale, n_extra=n_extra,
+              autocast_dtype=autocast_dtype)
     actor = TensorDictModule(ImageActor(height, width, hidden, **kw), in_keys=keys, out_keys=["action"])
     critic = ValueOperator(ImageCritic(height, width, hidden, **kw), in_keys=[*keys, "action"])
     return actor, critic
