@@ -1,5 +1,6 @@
 """Evaluation policies: localization error statistics, adapters and the registry."""
 
+import functools
 import math
 
 import numpy as np
@@ -102,9 +103,23 @@ def test_real_mpc_laps_the_oval_with_localization_error():
     assert not res.metrics.left_lane and res.laps >= 1.0
     assert res.metrics.avg_abs_alpha < 0.4
     assert np.all(res.trace["target_speed"] <= 0.25)
-    with pytest.raises(ValueError, match="policy.options"):
+    with pytest.raises(ValueError, match=r"policy.options: unknown MPC option\(s\) \['horizn'\]"):
         run_one(_cfg(MPCPolicyConfig(options={"horizn": 3})), RunSpec("MPC", "oval", "ccw",
                                                                       0.25, 1.0))
+
+
+def test_mpc_internal_type_error_is_not_reported_as_an_option(monkeypatch):
+    """A TypeError raised inside the controller surfaces as itself, not as policy.options."""
+    import gvfrl.control.mpc as mpc
+    from gvfrl.evaluation.runner import RunSpec, run_one
+
+    @functools.wraps(mpc.MPCController.__init__)  # same signature
+    def broken_init(self, *args, **kwargs):
+        raise TypeError("internal failure")
+
+    monkeypatch.setattr(mpc.MPCController, "__init__", broken_init)
+    with pytest.raises(TypeError, match="internal failure"):
+        run_one(_cfg(MPCPolicyConfig(options={})), RunSpec("MPC", "oval", "ccw", 0.25, 1.0))
 
 
 def test_mpc_registry_entry_uses_config_noise():

@@ -117,3 +117,20 @@ def test_pure_pursuit_laps_every_test_road_without_near_out_of_lane(road):
             assert m.avg_abs_alpha < 0.1, spec
             assert 0.9 * speed < m.avg_speed <= speed + 0.01
             assert m.reward_per_s > 0.8 * 10 * speed * (1 - 0.1)
+
+
+def test_serial_grid_applies_and_restores_policy_torch_threads(monkeypatch):
+    """policy.torch_threads holds in the serial path too, and the caller's setting returns."""
+    import torch
+    import gvfrl.evaluation.runner as runner
+
+    monkeypatch.setattr(runner, "run_one", lambda cfg, spec: torch.get_num_threads())
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        cfg = OmegaConf.create({"policy": {"torch_threads": 1}, "progress": False})
+        specs = [RunSpec("A", "oval", "ccw", 0.4, 1.0), RunSpec("B", "oval", "cw", 0.4, 1.0)]
+        assert run_grid(cfg, specs, workers=1) == [1, 1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

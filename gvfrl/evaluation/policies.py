@@ -18,6 +18,7 @@ added with :func:`register_policy`.
 from __future__ import annotations
 
 import importlib
+import inspect
 import math
 from typing import Any, Callable, Protocol, runtime_checkable
 
@@ -203,10 +204,14 @@ def mpc_controller(waypoints, speed: float, **options):
             raise ValueError(f"policy.options.weights: {err}") from None
     if "speed_bounds" in opts:
         opts["speed_bounds"] = tuple(opts["speed_bounds"])
-    try:
-        return MPCController(waypoints, target_speed=speed, **opts)
-    except TypeError as err:
-        raise ValueError(f"policy.options: {err}") from None
+    # check the option names against the constructor, so that a TypeError raised inside the
+    # controller is not reported as a bad option
+    params = inspect.signature(MPCController).parameters
+    unknown = sorted(set(opts) - set(params) - {"waypoints", "target_speed"})
+    if unknown:
+        raise ValueError(f"policy.options: unknown MPC option(s) {unknown}; valid: "
+                         f"{sorted(k for k in params if k not in ('waypoints', 'target_speed'))}")
+    return MPCController(waypoints, target_speed=speed, **opts)
 
 
 class TensorDictPolicy:

@@ -13,6 +13,7 @@ Seeds: a run's seed derives from the base seed and the run's name only
 
 from __future__ import annotations
 
+import contextlib
 import math
 import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -174,14 +175,27 @@ def run_one(cfg, spec: RunSpec, policy=None) -> RunResult:
                      dist, dist / length, length)
 
 
+@contextlib.contextmanager
+def _torch_threads(threads):
+    """torch intra-op threads set to ``threads`` (``policy.torch_threads``) inside, restored
+    after; None or 0 leaves them alone."""
+    if not threads:
+        yield
+        return
+    import torch
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(int(threads), 1))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _worker(cfg_container: dict, spec: RunSpec) -> RunResult:
     """One run in a worker process (torch intra-op threads capped for learned actors)."""
     from omegaconf import OmegaConf
-    threads = cfg_container.get("policy", {}).get("torch_threads")
-    if threads:
-        import torch
-        torch.set_num_threads(max(int(threads), 1))
-    return run_one(OmegaConf.create(cfg_container), spec)
+    with _torch_threads(cfg_container.get("policy", {}).get("torch_threads")):
+        return run_one(OmegaConf.create(cfg_container), spec)
 
 
 def run_grid(cfg, specs: list[RunSpec] | None = None, workers: int | None = None,
@@ -200,9 +214,10 @@ def run_grid(cfg, specs: list[RunSpec] | None = None, workers: int | None = None
     results: list[RunResult | None] = [None] * len(specs)
     try:
         if workers <= 1 or len(specs) <= 1:
-            for i, spec in enumerate(specs):
-                results[i] = run_one(cfg, spec)
-                bar.update(1)
+            with _torch_threads(_get(_get(cfg, "policy", {}), "torch_threads", None)):
+                for i, spec in enumerate(specs):
+                    results[i] = run_one(cfg, spec)
+                    bar.update(1)
         else:
             container = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True) \
                 if not isinstance(cfg, dict) else cfg
