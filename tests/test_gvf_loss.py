@@ -251,3 +251,16 @@ def test_trainer_precision_is_validated():
     from gvfrl.gvf.trainer import GVFTrainConfig
     with pytest.raises(ValueError, match="GVFTrainConfig.precision"):
         GVFTrainConfig(precision="fp16")
+
+
+def test_hydra_section_errors_name_the_config_path():
+    from gvfrl.agents.offline_config import BCQSection, GVFSection, bcq_train_config, gvf_train_config
+    from omegaconf import OmegaConf
+    gvf = OmegaConf.structured(GVFSection())
+    gvf.precision = "fp16"
+    with pytest.raises(ValueError, match=r"algo\.gvf: GVFTrainConfig\.precision"):
+        gvf_train_config(gvf, seed=0)
+    bcq = OmegaConf.structured(BCQSection())
+    bcq.batch_size = 0
+    with pytest.raises(ValueError, match=r"algo\.bcq: BCQTrainConfig\.batch_size"):
+        bcq_train_config(bcq, seed=0)

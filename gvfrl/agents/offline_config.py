@@ -99,10 +99,18 @@ def _plain(section) -> dict:
 
 
 def gvf_train_config(section, seed: int):
+    """GVFTrainConfig of the ``algo.gvf`` section; a bad value is reported under that path."""
     from ..gvf.trainer import GVFTrainConfig
-    return GVFTrainConfig(**_plain(section), seed=seed)
+    try:
+        return GVFTrainConfig(**_plain(section), seed=seed)
+    except ValueError as err:
+        raise ValueError(f"algo.gvf: {err}") from None
 
 
 def bcq_train_config(section, seed: int):
+    """BCQTrainConfig of the ``algo.bcq`` section; a bad value is reported under that path."""
     from .offline import BCQTrainConfig
-    return BCQTrainConfig(**_plain(section), seed=seed)
+    try:
+        return BCQTrainConfig(**_plain(section), seed=seed)
+    except ValueError as err:
+        raise ValueError(f"algo.bcq: {err}") from None
