@@ -21,7 +21,7 @@ __all__ = ["ImageEffects", "CameraSim", "Labels", "shake_margin"]
 
 _BANK_PAD = 32
 _SHAKE_CLIP = 0.03  # rad: shake pitch/roll limit (keeps the shaken grid inside the margin)
-_NOISE_BIAS = 64  # noise banks are stored as uint8 noise + bias (noise clipped to +-bias)
+_NOISE_BIAS = 128  # noise banks are stored as uint8 noise + bias (noise clipped to +-127)
 _SAMPLING = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR}
 
 
@@ -213,7 +213,7 @@ class CameraSim:
             sd = self.effects.noise_std / (self.crop.factor if to_policy else 1.0)
             big = (shape[0] + _BANK_PAD, shape[1] + _BANK_PAD) + tuple(shape[2:])
             g = np.random.default_rng(12345)
-            noise = np.clip(np.round(g.normal(0.0, sd, big)), -_NOISE_BIAS, _NOISE_BIAS)
+            noise = np.clip(np.round(g.normal(0.0, sd, big)), 1 - _NOISE_BIAS, 255 - _NOISE_BIAS)
             bank = (noise + _NOISE_BIAS).astype(np.uint8)
             self._banks[key] = bank
         return bank

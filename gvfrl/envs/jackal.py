@@ -103,10 +103,9 @@ class JackalLaneEnv(RoadCameraEnv):
                  start_s: float = 0.0, start_offset: float = 0.0, start_heading: float = 0.0,
                  random_start: bool = False, effects: ImageEffects | None = None,
                  actuation_noise: bool = True, low_dim: bool = False, mirror: bool = False,
-                 supersample: int = 2, policy_sampling: str = "nearest",
-                 params: JackalParams = JackalParams(),
+                 supersample: int = 2, params: JackalParams = JackalParams(),
                  camera: CameraModel = JACKAL_CAMERA, crop: CropSpec = JACKAL_CROP,
-                 render_mode: str | None = None, envs_dir=None):
+                 render_mode: str | None = None, envs_dir=None, policy_sampling: str = "nearest"):
         if max_speed <= 0:
             raise ValueError(f"max_speed must be > 0 m/s, got {max_speed}")
         if render_mode not in (None, "rgb_array"):

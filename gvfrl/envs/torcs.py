@@ -61,8 +61,9 @@ class TorcsLikeEnv(RoadCameraEnv):
                  max_speed_kmh: float = 100.0, random_start: bool = False,
                  direction: str = "ccw", effects: ImageEffects | None = None,
                  actuation_noise: bool = True, low_dim: bool = False, supersample: int = 2,
-                 policy_sampling: str = "nearest", params: CarParams | None = None, camera: CameraModel = TORCS_CAMERA,
-                 crop: CropSpec = TORCS_CROP, render_mode: str | None = None, envs_dir=None):
+                 params: CarParams | None = None, camera: CameraModel = TORCS_CAMERA,
+                 crop: CropSpec = TORCS_CROP, render_mode: str | None = None, envs_dir=None,
+                 policy_sampling: str = "nearest"):
         if road_sampling not in ("priority", "uniform", "cycle"):
             raise ValueError(f"road_sampling must be priority|uniform|cycle, got {road_sampling!r}")
         if render_mode not in (None, "rgb_array"):

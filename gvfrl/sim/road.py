@@ -289,6 +289,7 @@ def window_nearest(points: np.ndarray, padded: np.ndarray, window: int, prev: in
     if 2 * window + 1 >= n:
         d = points - (x, y)
         return int(np.einsum("ij,ij->i", d, d).argmin())
+    prev %= n
     d = padded[prev:prev + 2 * window + 1] - (x, y)
     return (prev - window + int(np.einsum("ij,ij->i", d, d).argmin())) % n
 
