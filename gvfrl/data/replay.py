@@ -231,14 +231,15 @@ class OfflineReplay(_ReplayBase):
         return self._gather(vindex.long(), with_next, {})
 
     def _gather(self, vindex: torch.Tensor, with_next: bool, extra: dict) -> TensorDict:
-        rows = vindex.numpy() >> 1
+        vi = vindex.numpy()
+        rows = vi >> 1
         n = len(rows)
         if with_next:
             pixels, low = self._pixel_pairs[rows], self._low_pairs[rows]  # (B, 2, ...)
         else:
             pixels, low = np.take(self._pixels_np, rows, axis=0), np.take(self._low, rows, axis=0)
         if self.flip:
-            flipped = (vindex.numpy() & 1).astype(bool)
+            flipped = (vi & 1).astype(bool)
             if flipped.any():
                 _mirror_rows_(pixels, flipped)
                 low[flipped] *= self._low_sign

@@ -31,7 +31,6 @@ the extractor, s and s' go through it in one forward pass.
 """
 from __future__ import annotations
 
-import contextlib
 import copy
 from dataclasses import dataclass
 
@@ -44,7 +43,7 @@ from torch import nn
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _cache_values, distance_loss, ValueEstimators
 
-from .precision import check_autocast_dtype
+from .precision import autocast, check_autocast_dtype
 
 __all__ = ["BCQLoss"]
 
@@ -344,9 +343,7 @@ class BCQLoss(LossModule):
         return both.chunk(2, 0)
 
     def _autocast(self, like: torch.Tensor, scope: str):
-        if self.autocast_dtype is None or self.autocast_scope != scope:
-            return contextlib.nullcontext()
-        return torch.autocast(device_type=like.device.type, dtype=self.autocast_dtype)
+        return autocast(self.autocast_dtype if self.autocast_scope == scope else None, like.device)
 
     def _state_for(self, state: torch.Tensor, term: str) -> torch.Tensor:
         if self.feature_extractor is not None and term not in self.extractor_losses:
