@@ -2,12 +2,16 @@
 
 Prints one JSON line per figure:
 
-* ``env_fps_collector``: frames/s of the training collector (``torchrl.collectors.Collector``,
-  frames_per_batch 1 as the paper's one update per frame, GymWrapper(TorcsLikeEnv) +
-  InitTracker, psi + actor + OU policy, channels_last, ``trust_policy``); baseline = the
-  sota-implementations/ddpg pattern: ``Collector(env, policy)`` with its defaults, NCHW
-  networks. ``env_fps_collector_vs_bare_env``: the same against the bare gymnasium env stepped
-  with a constant action (the share of the simulator's speed left after policy and collector).
+* ``env_fps_collector_<N>env``: frames/s of the training collector
+  (``torchrl.collectors.Collector``, ``frames_per_batch = N``, psi + actor + OU policy,
+  channels_last, ``trust_policy``) over ``N`` TORCS-like envs stepped in the training process
+  as one batched env (:class:`gvfrl.envs.BatchedGymEnv`, ``algo.num_envs = N``); baseline =
+  the sota-implementations/ddpg pattern with ``env_per_collector = N``:
+  ``ParallelEnv(N, EnvCreator(GymWrapper(env)), serial_for_single=True)`` + InitTracker and
+  ``Collector(env, policy)`` with its defaults, NCHW networks. N = 1 (the paper's one env and
+  the example's default) and N = 8. ``env_fps_collector_1env_vs_bare_env``: ours at N = 1
+  against the bare gymnasium env stepped with a constant action (the share of the
+  simulator's speed left after policy and collector).
 * ``gvf_ddpg_updates_per_s``: one full GVF-DDPG update (GVF TD step on a rho batch,
   discriminator step, DDPG step, soft target update) as :meth:`OnlineDDPGAgent.update` runs it;
   baseline = the same networks and losses driven the way sota-implementations/ddpg/ddpg.py
@@ -146,15 +150,28 @@ def _collector_fps(collector, frames):
     it = iter(collector)
     for _ in range(10):
         next(it)
+    n = 0
     t = time.perf_counter()
-    for _ in range(frames):
-        next(it)
-    fps = frames / (time.perf_counter() - t)
+    while n < frames:
+        n += next(it).numel()
+    fps = n / (time.perf_counter() - t)
     collector.shutdown()
     return fps
 
 
+def _sota_env(env_container: dict):
+    """One GymWrapper env as the sota example's ``env_maker`` builds it (picklable for spawn)."""
+    from gvfrl.agents.online import CumulantObservation
+    from torchrl.envs import GymWrapper
+    env_cfg = OmegaConf.merge(OmegaConf.structured(TorcsEnvConfig), env_container)
+    return GymWrapper(CumulantObservation(make_env_from_config(env_cfg)))
+
+
 def bench_collector(args):
+    import functools
+
+    from torchrl.envs import EnvCreator, InitTracker, ParallelEnv, TransformedEnv
+
     env_cfg = OmegaConf.structured(TorcsEnvConfig(roads=["dirt-2"]))
     raw = make_env_from_config(env_cfg)
     raw.reset(seed=0)
@@ -165,21 +182,34 @@ def bench_collector(args):
         if term or trunc:
             raw.reset()
     raw_fps = args.frames / (time.perf_counter() - t)
-    rates = {}
-    for side in ("ours", "sota", "ours", "sota"):  # alternated, best kept
-        fast = side == "ours"
-        torch.manual_seed(0)
-        agent = OnlineDDPGAgent(OmegaConf.structured(DDPGAlgoConfig(light=args.light, channels_last=fast)), 100.0)
-        env = make_online_env(env_cfg, seed=0)
-        policy = agent.exploration_policy(env.action_spec)
-        # ours: the training collector (gvfrl.agents.ddpg); sota: Collector(env, policy) with
-        # its defaults, as sota-implementations/ddpg builds it, on the NCHW networks
-        kw = dict(trust_policy=True) if fast else {}
-        fps = _collector_fps(Collector(env, policy, frames_per_batch=1, total_frames=args.frames + 10, **kw),
-                             args.frames)
-        rates[side] = max(rates.get(side, 0.0), fps)
-    emit("env_fps_collector", rates["ours"], "frames/s", rates["sota"])
-    emit("env_fps_collector_vs_bare_env", rates["ours"], "frames/s", raw_fps)
+    container = OmegaConf.to_container(env_cfg)
+    for n in (1, 8):
+        rates = {}
+        frames = args.frames * n
+        for side in ("ours", "sota", "ours", "sota"):  # alternated, best kept
+            fast = side == "ours"
+            torch.set_num_threads(args.threads)  # ParallelEnv's shutdown changes the count
+            torch.manual_seed(0)
+            agent = OnlineDDPGAgent(OmegaConf.structured(DDPGAlgoConfig(light=args.light, channels_last=fast)), 100.0)
+            if fast:  # the training collector (gvfrl.agents.ddpg, algo.num_envs = n)
+                env = make_online_env(env_cfg, seed=0, num_envs=n)
+                kw = dict(trust_policy=True)
+            else:  # sota-implementations/ddpg: ParallelEnv(env_per_collector) + Collector(env, policy)
+                env = TransformedEnv(ParallelEnv(n, EnvCreator(functools.partial(_sota_env, container)),
+                                                 serial_for_single=True, num_threads=args.threads),
+                                     InitTracker())
+                env.set_seed(0)
+                kw = {}
+            policy = agent.exploration_policy(env.action_spec)
+            fps = _collector_fps(Collector(env, policy, frames_per_batch=n, total_frames=10**9, **kw),
+                                 frames)
+            if not env.is_closed:
+                env.close()
+            rates[side] = max(rates.get(side, 0.0), fps)
+        torch.set_num_threads(args.threads)
+        emit(f"env_fps_collector_{n}env", rates["ours"], "frames/s", rates["sota"])
+        if n == 1:
+            emit("env_fps_collector_1env_vs_bare_env", rates["ours"], "frames/s", raw_fps)
 
 
 def main():
@@ -189,11 +219,14 @@ def main():
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--light", action="store_true")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--only", choices=["collector", "updates"], default=None, help="run one half")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    bench_collector(args)
-    bench_updates("gvf_ddpg", args)
-    bench_updates("ddpg_image", args)
+    if args.only != "updates":
+        bench_collector(args)
+    if args.only != "collector":
+        bench_updates("gvf_ddpg", args)
+        bench_updates("ddpg_image", args)
 
 
 if __name__ == "__main__":

@@ -171,8 +171,9 @@ def test_ou_process_matches_its_stationary_law():
 
 
 # ------------------------------------------------------------------ resume
-def test_resume_equals_uninterrupted_run(tmp_path):
-    algo, env = tiny_algo("gvf_ddpg"), tiny_env()
+@pytest.mark.parametrize("num_envs", [1, 2])
+def test_resume_equals_uninterrupted_run(tmp_path, num_envs):
+    algo, env = tiny_algo("gvf_ddpg", num_envs=num_envs, frames_per_batch=num_envs), tiny_env()
     a = OnlineDDPGTrainer(algo, env, 3, tmp_path / "a")
     sa = a.train()
     a.close()
@@ -181,7 +182,8 @@ def test_resume_equals_uninterrupted_run(tmp_path):
     b.close()
     assert (tmp_path / "b" / "checkpoint.pt").exists()
     b2 = OnlineDDPGTrainer(algo, env, 3, tmp_path / "b")
-    assert b2.resume() and b2.frames == 23 and b2.updates == 23 - 12 + 1
+    stop = 23 if num_envs == 1 else 24  # the first iteration boundary at or after 23 frames
+    assert b2.resume() and b2.frames == stop and b2.updates == stop - 12 + num_envs
     sb = b2.train()
     b2.close()
     assert sa["frames"] == sb["frames"] == 40 and sa["updates"] == sb["updates"]
@@ -225,6 +227,8 @@ def test_every_algo_file_and_launcher_composes():
         check_algo_config(tiny_algo(agent="dqn"))
     with pytest.raises(ValueError, match="algo.warmup"):
         check_algo_config(tiny_algo(warmup=4))
+    with pytest.raises(ValueError, match=r"algo.frames_per_batch = 3: must be a multiple of algo.num_envs \(2\)"):
+        check_algo_config(tiny_algo(num_envs=2, frames_per_batch=3))
 
 
 # ------------------------------------------------------------- end to end

@@ -1,6 +1,7 @@
 """Online GVF-DDPG (appendix B, Algorithm 1) and the DDPG-Image / DDPG-LowDim baselines.
 
-Per environment step (``frames_per_batch = updates_per_frame = 1``, the paper):
+Per environment step (``frames_per_batch = updates_per_frame = num_envs = 1``, the paper;
+with ``num_envs = N`` the N envs step together and the N updates follow):
 
 1. the collector (``torchrl.collectors.Collector``) steps the TORCS-like env on the
    training tracks (eq. 15 priority sampling inside the env) with the actor's action plus
@@ -66,7 +67,7 @@ from .online import (
     evaluate,
     make_online_env,
     make_ou_exploration,
-    unwrapped_env,
+    unwrapped_envs,
 )
 
 __all__ = ["OnlineDDPGAgent", "OnlineDDPGTrainer", "train", "register_configs", "DDPGAlgoConfig", "make_adam"]
@@ -256,7 +257,8 @@ class OnlineDDPGTrainer:
         random.seed(self.seed)
         self.low_dim = algo.agent == "ddpg_lowdim"
         self.agent = OnlineDDPGAgent(algo, env_cfg.max_speed_kmh)
-        self.env = make_online_env(env_cfg, cumulants=list(algo.cumulants), low_dim=self.low_dim, seed=self.seed)
+        self.env = make_online_env(env_cfg, cumulants=list(algo.cumulants), low_dim=self.low_dim, seed=self.seed,
+                                   num_envs=algo.num_envs)
         self.replay = TransitionReplay(algo.capacity, importance=self.agent.importance(),
                                        generator=torch.Generator().manual_seed(self.seed))
         self.store_psi = _StorePsi(self.agent) if (self.agent.is_gvf and algo.psi_mode == "stored") else None
@@ -382,7 +384,7 @@ class OnlineDDPGTrainer:
             "frames": self.frames, "updates": self.updates, "wall_s": self.wall_s,
             "agent": self.agent.state_dict(), "optim": self.agent.optim_state(),
             "ddpg_loss": self.agent.ddpg_loss.state_dict(),
-            "env": pickle.dumps(unwrapped_env(self.env)),
+            "env": pickle.dumps(unwrapped_envs(self.env)),
             "carrier": self.collector._carrier.clone(),
             "collector": {"frames": self.collector._frames, "iter": self.collector._iter},
             "rng": rng_state(),
@@ -399,12 +401,20 @@ class OnlineDDPGTrainer:
         self.agent.load_optim_state(state["optim"])
         if state["replay"] is not None:
             self.replay.load_state_dict(state["replay"])
-        env = unwrapped_env(self.env)
-        env.__dict__.update(pickle.loads(state["env"]).__dict__)
+        self._restore_envs(state["env"])
         self.collector = self._make_collector(self.cfg.total_frames - self.frames)
-        unwrapped_env(self.env).__dict__.update(pickle.loads(state["env"]).__dict__)
+        self._restore_envs(state["env"])  # building the collector reset the envs
         self.collector._carrier.update(state["carrier"])
         set_rng_state(state["rng"])
+
+    def _restore_envs(self, blob: bytes) -> None:
+        saved = pickle.loads(blob)
+        saved = saved if isinstance(saved, list) else [saved]  # checkpoints of one unbatched env
+        envs = unwrapped_envs(self.env)
+        if len(saved) != len(envs):
+            raise ValueError(f"checkpoint holds {len(saved)} env(s) but algo.num_envs = {len(envs)}")
+        for env, state in zip(envs, saved):
+            env.__dict__.update(state.__dict__)
 
     def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
         """Writes ``<out_dir>/<name>`` atomically and flushes the CSV logs."""

@@ -48,6 +48,10 @@ class DDPGAlgoConfig:
         frames_per_batch: env steps per collector iteration; ``updates_per_frame`` updates
             per env step follow each iteration [paper: 1 and 1].
         updates_per_frame: updates of each network per env step [paper: 1].
+        num_envs: TORCS-like envs stepped together in the training process as one batched
+            TorchRL env (:class:`gvfrl.envs.BatchedGymEnv`; the policy runs on a batch of
+            ``num_envs`` observations); ``frames_per_batch`` must be a multiple of it. Each
+            env samples its own training tracks (eq. 15) [paper: 1, one TORCS; speed].
         gamma: DDPG discount [choice: 0.99, not printed].
         lr_actor, lr_critic, lr_gvf, lr_behavior: Adam learning rates [paper: 1e-6, 1e-4,
             1e-4, 1e-4].
@@ -90,6 +94,7 @@ class DDPGAlgoConfig:
     batch_size: int = 128
     frames_per_batch: int = 1
     updates_per_frame: int = 1
+    num_envs: int = 1
     gamma: float = 0.99
     lr_actor: float = 1e-6
     lr_critic: float = 1e-4
@@ -129,9 +134,12 @@ def check_algo_config(cfg) -> None:
         bad("gammas", "must be a non-empty list of values in [0, 1)")
     if len(cfg.cumulants) < 1:
         bad("cumulants", "must name at least one info field")
-    for name in ("total_frames", "capacity", "frames_per_batch", "updates_per_frame", "log_every"):
+    for name in ("total_frames", "capacity", "frames_per_batch", "updates_per_frame", "num_envs", "log_every"):
         if int(getattr(cfg, name)) < 1:
             bad(name, "must be >= 1")
+    if int(cfg.frames_per_batch) % int(cfg.num_envs):
+        bad("frames_per_batch", f"must be a multiple of algo.num_envs ({cfg.num_envs}): each collector "
+            "iteration steps every env the same number of times")
     if cfg.batch_size < 2:
         bad("batch_size", "must be >= 2")
     if not cfg.batch_size <= cfg.warmup <= cfg.capacity:

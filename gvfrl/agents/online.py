@@ -1,7 +1,8 @@
 """Online pieces of the TORCS-like agents: environment, psi module, exploration, evaluation.
 
 * :func:`make_online_env`: ``TransformedEnv(GymWrapper(CumulantObservation(TorcsLikeEnv)),
-  InitTracker())``. The cumulants [alpha, beta] of ``info`` are exposed as the ``cumulant``
+  InitTracker())``; with ``num_envs=N``, ``N`` such gymnasium envs stepped in the training
+  process as one batched env (:class:`gvfrl.envs.BatchedGymEnv`, batch size ``[N]``). The cumulants [alpha, beta] of ``info`` are exposed as the ``cumulant``
   entry (so TorchRL stores ``("next", "cumulant")`` = c_{t+1} of Algorithm 1, line 6); no
   policy reads it. The DDPG-LowDim baseline instead gets [alpha, beta] as the observation
   ``lowdim`` (``low_dim=True``), available to it at test time too.
@@ -34,6 +35,7 @@ from torchrl.envs import GymWrapper, InitTracker, TransformedEnv
 from torchrl.modules import OrnsteinUhlenbeckProcessModule
 
 from ..config import make_env_from_config
+from ..envs.batched import BatchedGymEnv
 from .ddpg_networks import psi_from_phi
 
 __all__ = [
@@ -83,28 +85,44 @@ class CumulantObservation(gym.Wrapper):
 
 
 def make_online_env(env_cfg, *, cumulants: Sequence[str] = ("alpha", "beta"), low_dim: bool = False,
-                    seed: int | None = None, **overrides) -> TransformedEnv:
-    """The training environment as a TorchRL env (GymWrapper + InitTracker for the OU noise).
+                    seed: int | None = None, num_envs: int | None = None, **overrides) -> TransformedEnv:
+    """The training environment as a TorchRL env (+ InitTracker for the OU noise).
 
     Args:
         env_cfg: a :class:`gvfrl.config.TorcsEnvConfig` (training tracks, eq. 15 sampling).
         cumulants: info fields of the ``cumulant`` entry.
         low_dim: add the ``lowdim`` = [alpha, beta] observation (DDPG-LowDim).
-        seed: seed of the env's RNG (track choice, noise).
+        seed: seed of the env's RNG (track choice, noise); env ``i`` of a batch gets
+            ``seed + i``.
+        num_envs: None: one env through TorchRL's ``GymWrapper`` (unbatched); ``N >= 1``:
+            :class:`gvfrl.envs.BatchedGymEnv` of ``N`` envs (batch size ``[N]``), each
+            sampling its own training tracks.
         overrides: keyword arguments for :class:`gvfrl.envs.TorcsLikeEnv`.
     """
     if env_cfg.world != "torcs":
         raise ValueError(f"make_online_env: env.world must be 'torcs' for the DDPG agents, got {env_cfg.world!r}")
-    gym_env = CumulantObservation(make_env_from_config(env_cfg, low_dim=low_dim, **overrides), cumulants)
-    env = TransformedEnv(GymWrapper(gym_env), InitTracker())
+
+    def make_one():
+        return CumulantObservation(make_env_from_config(env_cfg, low_dim=low_dim, **overrides), cumulants)
+
+    if num_envs is None:
+        base = GymWrapper(make_one())
+    else:
+        if int(num_envs) < 1:
+            raise ValueError(f"make_online_env: num_envs must be >= 1, got {num_envs}")
+        base = BatchedGymEnv([make_one() for _ in range(int(num_envs))])
+    env = TransformedEnv(base, InitTracker())
     if seed is not None:
         env.set_seed(int(seed))
     return env
 
 
-def unwrapped_env(env: TransformedEnv):
-    """The :class:`~gvfrl.envs.TorcsLikeEnv` inside a :func:`make_online_env` env."""
-    return env.base_env._env.unwrapped
+def unwrapped_envs(env: TransformedEnv) -> list:
+    """The :class:`~gvfrl.envs.TorcsLikeEnv` (one per batch entry) inside a :func:`make_online_env` env."""
+    base = env.base_env
+    if isinstance(base, BatchedGymEnv):
+        return [e.unwrapped for e in base.envs]
+    return [base._env.unwrapped]
 
 
 class PsiModule(TensorDictModuleBase):
