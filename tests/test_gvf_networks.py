@@ -93,3 +93,23 @@ def test_bad_shapes_are_named():
     td = state(2, 60, 120)
     with pytest.raises(ValueError, match="concatenate to 3"):
         enc(td["pixels"], td["speed"], td["action"][:, :1])
+
+
+@pytest.mark.parametrize("autocast", [False, True])
+def test_mlp_no_grad_equals_the_module(autocast):
+    """The fused Linear+ReLU inference path computes what the Sequential computes."""
+    from torch import nn
+
+    from gvfrl.modules.networks import mlp, mlp_no_grad
+
+    torch.manual_seed(0)
+    net = nn.Sequential(*mlp([13, 64, 64, 2]), nn.Tanh())
+    x = torch.randn(50, 13)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+        ref, out = net(x), mlp_no_grad(net, x)
+    assert out.dtype == ref.dtype and out.shape == (50, 2)
+    tol = 2e-2 if autocast else 1e-6  # bfloat16: a few ulps of rounding-order difference
+    assert torch.allclose(out.float(), ref.float(), atol=tol, rtol=tol)
+    # with gradients enabled it is the module itself (autograd graph intact)
+    y = mlp_no_grad(net, x)
+    assert y.requires_grad and torch.equal(y, net(x))

@@ -28,6 +28,8 @@ import math
 import torch
 from torch import nn
 
+from ..modules.networks import mlp_no_grad
+
 __all__ = [
     "ActionBox",
     "BCQVAE",
@@ -111,12 +113,12 @@ def _mlp_repeated(mlp: nn.Sequential, state: torch.Tensor, other: torch.Tensor, 
     """
     s_dim = state.shape[-1]
     if s_dim < SPLIT_FIRST_LAYER_MIN_STATE:
-        return mlp(torch.cat([state.repeat_interleave(n, 0), other], -1))
+        return mlp_no_grad(mlp, torch.cat([state.repeat_interleave(n, 0), other], -1))
     first: nn.Linear = mlp[0]
     h_state = nn.functional.linear(state, first.weight[:, :s_dim])  # (B, H)
     h = nn.functional.linear(other, first.weight[:, s_dim:], first.bias)  # (B * n, H)
     h.view(state.shape[0], n, -1).add_(h_state.unsqueeze(1))
-    return mlp[1:](h)
+    return mlp_no_grad(mlp[1:], h)
 
 
 class BCQVAE(nn.Module):

@@ -33,6 +33,7 @@ from torch import nn
 
 __all__ = [
     "mlp",
+    "mlp_no_grad",
     "PAPER_CHANNELS",
     "LIGHT_CHANNELS",
     "ImageStateEncoder",
@@ -52,6 +53,45 @@ STATE_KEYS: tuple[str, ...] = ("pixels", "speed", "last_action")
 def _conv_out(size: int, kernel: int, stride: int) -> int:
     padding = kernel // 2
     return (size + 2 * padding - kernel) // stride + 1
+
+
+def _fused_linear_relu_available() -> bool:
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+
+
+_FUSED_LINEAR_RELU = _fused_linear_relu_available()
+
+
+def mlp_no_grad(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``layers(x)`` for inference (no autograd graph), with each ``Linear -> ReLU`` pair run
+    as one oneDNN matmul with a ReLU post-op on CPU.
+
+    The same arithmetic as ``layers(x)`` (bias add and ReLU happen on the matmul's output in
+    the kernel instead of in two more passes over it); under CPU autocast the inputs, weights
+    and bias are cast to the autocast dtype first, as autocast does for ``nn.Linear``.
+    ``layers`` may hold ``nn.Linear``, ``nn.ReLU`` and any other module (run as is). Without
+    oneDNN, on other devices, or with gradients enabled it is ``layers(x)``.
+    """
+    if torch.is_grad_enabled() or x.device.type != "cpu" or not _FUSED_LINEAR_RELU:
+        return layers(x)
+    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else None
+    mods = list(layers)
+    i = 0
+    while i < len(mods):
+        m = mods[i]
+        nxt = mods[i + 1] if i + 1 < len(mods) else None
+        if isinstance(m, nn.Linear) and isinstance(nxt, nn.ReLU):
+            w, b = m.weight, m.bias
+            if dtype is not None:
+                x, w = x.to(dtype), w.to(dtype)
+                b = b.to(dtype) if b is not None else None
+            if x.dtype in (torch.float32, torch.bfloat16) and w.dtype == x.dtype:
+                x = torch.ops.mkldnn._linear_pointwise(x.contiguous(), w, b, "relu", [], "")
+                i += 2
+                continue
+        x = m(x)
+        i += 1
+    return x
 
 
 def mlp(sizes: Sequence[int]) -> nn.Sequential:
