@@ -35,6 +35,7 @@ import argparse
 import copy
 import json
 import math
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -46,6 +47,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives import SoftUpdate
 
+from gvfrl.malloc import glibc_env, keep_freed_memory
 from gvfrl.agents import make_bcq_networks
 from gvfrl.modules import ImageStateEncoder
 from gvfrl.objectives import BCQLoss
@@ -263,7 +265,8 @@ def d3rlpy_rates(python: Path, threads: int, quick: bool) -> dict[str, dict]:
     cmd = [str(python), str(Path(__file__).with_name("d3rlpy_bcq.py")), "--threads", str(threads)]
     if quick:
         cmd.append("--quick")
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    env = {**os.environ, **glibc_env()}  # the allocator setting ours runs with (gvfrl.malloc)
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout
     lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
     return {x["name"].removeprefix("d3rlpy_bcq_updates_per_s_"): x for x in lines}
 
@@ -276,6 +279,7 @@ def main() -> None:
     parser.add_argument("--d3rlpy-python", default=str(D3RLPY_PYTHON),
                         help="python of the environment with d3rlpy (make bench-d3rlpy)")
     args = parser.parse_args()
+    keep_freed_memory()  # gvfrl's allocator setting, for both sides (bench_malloc.py measures it)
     torch.set_num_threads(args.threads)
     secs = 1.5 if args.quick else 4.0
     figures = (  # name, image, autocast, timing window (s), rounds

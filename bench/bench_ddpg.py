@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from gvfrl.malloc import keep_freed_memory
 from gvfrl.agents.ddpg import OnlineDDPGAgent
 from gvfrl.agents.ddpg_config import DDPGAlgoConfig
 from gvfrl.agents.ddpg_networks import psi_from_phi
@@ -221,6 +222,7 @@ def main():
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--only", choices=["collector", "updates"], default=None, help="run one half")
     args = p.parse_args()
+    keep_freed_memory()  # gvfrl's allocator setting, for both sides (bench_malloc.py measures it)
     torch.set_num_threads(args.threads)
     if args.only != "updates":
         bench_collector(args)

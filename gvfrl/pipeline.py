@@ -159,6 +159,8 @@ def _combine(out: Path, rows: list[dict]) -> Path:
 
 
 def run_pipeline(cfg) -> Path:
+    from .malloc import keep_freed_memory
+    keep_freed_memory()  # see gvfrl.malloc
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()

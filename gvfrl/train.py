@@ -155,6 +155,8 @@ def run_offline(cfg, out: Path) -> dict:
 
 def run(cfg) -> dict:
     """Train the configured algorithm; returns a summary (also written to the run folder)."""
+    from .malloc import keep_freed_memory
+    keep_freed_memory()  # reuse freed tensor memory instead of page-faulting it in each step
     out = _out_dir(cfg)
     out.mkdir(parents=True, exist_ok=True)
     name = cfg.algo.name

@@ -113,3 +113,17 @@ def test_mlp_no_grad_equals_the_module(autocast):
     # with gradients enabled it is the module itself (autograd graph intact)
     y = mlp_no_grad(net, x)
     assert y.requires_grad and torch.equal(y, net(x))
+
+
+def test_keep_freed_memory_applies_once_and_honours_the_opt_out(monkeypatch):
+    import gvfrl.malloc as m
+
+    monkeypatch.setattr(m, "_applied", None)
+    monkeypatch.setenv("GVFRL_MALLOC", "default")
+    assert m.keep_freed_memory() is False  # opted out: nothing changed
+    monkeypatch.setattr(m, "_applied", None)
+    monkeypatch.delenv("GVFRL_MALLOC")
+    assert m.keep_freed_memory() is True  # glibc (this project's machines)
+    assert m.keep_freed_memory() is True  # idempotent
+    env = m.glibc_env()
+    assert env["MALLOC_MMAP_THRESHOLD_"] == str(32 * 1024 * 1024)
