@@ -1,72 +1,50 @@
 """Hydra schemas of the offline algorithms: ``algo=gvf``, ``algo=gvf_bcq``, ``algo=e2e_bcq``.
 
-The sections mirror :class:`gvfrl.gvf.trainer.GVFTrainConfig` and
-:class:`gvfrl.agents.offline.BCQTrainConfig` field for field (lists where those use
-sequences), so a wrong key or type fails at start-up with its name; the trainers' own
-``__post_init__`` checks the values.
+The sections are built from :class:`gvfrl.gvf.trainer.GVFTrainConfig` and
+:class:`gvfrl.agents.offline.BCQTrainConfig` (:func:`section_schema`: the same fields and
+defaults, lists where those use sequences, without ``seed``, which is the run's), so a wrong
+key or type fails at start-up with its name; the trainers' own ``__post_init__`` checks the
+values.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from dataclasses import dataclass, field
 
 __all__ = ["GVFSection", "BCQSection", "GVFAlgoConfig", "BCQAlgoConfig", "register_configs",
            "gvf_train_config", "bcq_train_config"]
 
 
-@dataclass
-class GVFSection:
-    capacity: int = 500_000
-    warmup: int = 100_000
-    batch_size: int = 128
-    lr_gvf: float = 1e-4
-    lr_behavior: float = 1e-4
-    total_updates: int = 5_000_000
-    gammas: list = field(default_factory=lambda: [0.0, 0.5, 0.9, 0.95])
-    cumulant_names: list = field(default_factory=lambda: ["alpha", "beta"])
-    correction: str = "resampling"
-    scale_cumulant: bool = True
-    tau_std: list = field(default_factory=lambda: [0.1, 0.1])
-    eta_low: list = field(default_factory=lambda: [-math.pi / 2, 0.0])
-    eta_high: list = field(default_factory=lambda: [math.pi / 2, 1.0])
-    g_min: float = 1e-3
-    rho_range: list = field(default_factory=lambda: [0.0, 100.0])
-    flip: bool = True
-    push_per_update: int = 1
-    push_chunk: int = 128
-    cycle_data: bool = True
-    refresh_every: int = 0
-    light: bool = False
-    channels_last: bool = True
-    fused_adam: bool = True
-    fuse_next: bool = False
-    precision: str = "fp32"  # fp32 | bf16 (autocast; see GVFTrainConfig)
-    image_hw: list = field(default_factory=lambda: [60, 120])
-    log_every: int = 100
-    checkpoint_every: int = 10_000
-    history_size: int = 10_000
+def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = ("seed",)) -> type:
+    """A Hydra schema with the fields and defaults of ``trainer_config`` (minus ``exclude``).
+
+    Tuples/sequences become lists (OmegaConf stores lists); every other default keeps its
+    type. Built from the trainer's dataclass, so the two cannot drift apart.
+    """
+    fields = []
+    for f in dataclasses.fields(trainer_config):
+        if f.name in exclude:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if isinstance(default, (tuple, list)):
+            fields.append((f.name, list, field(default_factory=lambda d=tuple(default): list(d))))
+        else:
+            fields.append((f.name, type(default), field(default=default)))
+    schema = dataclasses.make_dataclass(name, fields)
+    schema.__module__ = __name__
+    schema.__doc__ = f"The ``{trainer_config.__name__}`` fields as a Hydra section (see the module doc)."
+    return schema
 
 
-@dataclass
-class BCQSection:
-    total_updates: int = 5_000_000
-    batch_size: int = 128
-    lr: float = 1e-4
-    gamma: float = 0.99
-    hidden: int = 256
-    latent_dim: int = 4
-    kl_weight: float = 0.5
-    num_action_samples: int = 10
-    lmbda: float = 0.75
-    phi: float = 0.05
-    tau: float = 0.005
-    action_low: list = field(default_factory=lambda: [-math.pi / 2, 0.1])
-    action_high: list = field(default_factory=lambda: [math.pi / 2, 0.6])
-    flip: bool = True
-    light: bool = False
-    log_every: int = 100
-    checkpoint_every: int = 10_000
+def _trainer_configs() -> tuple[type, type]:
+    from ..gvf.trainer import GVFTrainConfig
+    from .offline import BCQTrainConfig
+    return GVFTrainConfig, BCQTrainConfig
+
+
+GVFSection = section_schema("GVFSection", _trainer_configs()[0])
+BCQSection = section_schema("BCQSection", _trainer_configs()[1])
 
 
 @dataclass
