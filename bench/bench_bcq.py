@@ -35,7 +35,6 @@ import argparse
 import copy
 import json
 import math
-import os
 import subprocess
 import time
 from pathlib import Path
@@ -45,12 +44,10 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.objectives import SoftUpdate
 
-from gvfrl.malloc import glibc_env, keep_freed_memory
 from gvfrl.agents import make_bcq_networks
 from gvfrl.modules import ImageStateEncoder
-from gvfrl.objectives import BCQLoss
+from gvfrl.objectives import BCQLoss, FusedSoftUpdate
 
 LOW = torch.tensor([-math.pi / 2, 0.1])
 HIGH = torch.tensor([math.pi / 2, 0.6])
@@ -98,7 +95,7 @@ def make_ours(image: bool, autocast: bool = False):
     loss = BCQLoss(nets.actor, nets.qvalue, nets.vae, bounds=(LOW, HIGH), feature_extractor=extractor,
                    num_action_samples=SAMPLES, autocast_dtype=torch.bfloat16 if autocast else None)
     loss.make_value_estimator(gamma=0.99)
-    updater = SoftUpdate(loss, tau=0.005)
+    updater = FusedSoftUpdate(loss, tau=0.005)
     opt = torch.optim.Adam(loss.parameters(), lr=1e-4, fused=True)
 
     def step(td):
@@ -265,8 +262,7 @@ def d3rlpy_rates(python: Path, threads: int, quick: bool) -> dict[str, dict]:
     cmd = [str(python), str(Path(__file__).with_name("d3rlpy_bcq.py")), "--threads", str(threads)]
     if quick:
         cmd.append("--quick")
-    env = {**os.environ, **glibc_env()}  # the allocator setting ours runs with (gvfrl.malloc)
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
     lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
     return {x["name"].removeprefix("d3rlpy_bcq_updates_per_s_"): x for x in lines}
 
@@ -279,7 +275,6 @@ def main() -> None:
     parser.add_argument("--d3rlpy-python", default=str(D3RLPY_PYTHON),
                         help="python of the environment with d3rlpy (make bench-d3rlpy)")
     args = parser.parse_args()
-    keep_freed_memory()  # gvfrl's allocator setting, for both sides (bench_malloc.py measures it)
     torch.set_num_threads(args.threads)
     secs = 1.5 if args.quick else 4.0
     figures = (  # name, image, autocast, timing window (s), rounds

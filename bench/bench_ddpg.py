@@ -36,7 +36,6 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from gvfrl.malloc import keep_freed_memory
 from gvfrl.agents.ddpg import OnlineDDPGAgent
 from gvfrl.agents.ddpg_config import DDPGAlgoConfig
 from gvfrl.agents.ddpg_networks import psi_from_phi
@@ -44,6 +43,7 @@ from gvfrl.agents.online import make_online_env
 from gvfrl.config import TorcsEnvConfig, make_env_from_config
 from gvfrl.data.replay import TransitionReplay
 from torchrl.collectors import Collector
+from torchrl.objectives import SoftUpdate
 from tensordict import TensorDict
 
 
@@ -77,6 +77,8 @@ def build(agent_name, fast, args, precision="fp32"):
                                               precision=precision))
     torch.manual_seed(0)
     agent = OnlineDDPGAgent(cfg, 100.0)
+    if not fast:  # the sota script's target updater (ours: FusedSoftUpdate)
+        agent.target_updater = SoftUpdate(agent.ddpg_loss, tau=cfg.target_tau)
     replay = TransitionReplay(1024, importance=agent.importance(), generator=torch.Generator().manual_seed(0))
     data = fake_transitions(512, lowdim=agent_name == "ddpg_lowdim")
     if not agent.is_gvf:
@@ -222,7 +224,6 @@ def main():
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--only", choices=["collector", "updates"], default=None, help="run one half")
     args = p.parse_args()
-    keep_freed_memory()  # gvfrl's allocator setting, for both sides (bench_malloc.py measures it)
     torch.set_num_threads(args.threads)
     if args.only != "updates":
         bench_collector(args)

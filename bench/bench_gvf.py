@@ -30,7 +30,6 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from gvfrl.malloc import keep_freed_memory
 from gvfrl.data import OfflineReplay
 from gvfrl.gvf.policies import UniformBox
 from gvfrl.modules import LIGHT_CHANNELS, PAPER_CHANNELS, make_behavior_discriminator, make_gvf_predictor
@@ -270,7 +269,6 @@ def main():
              "stall at barriers whenever another process takes a core; 0 = torch's default)",
     )
     args = parser.parse_args()
-    keep_freed_memory()  # gvfrl's allocator setting, for both sides (bench_malloc.py measures it)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     seconds = 4.0 if args.quick else 8.0

@@ -1,16 +1,20 @@
 """Effect of gvfrl's allocator setting (:func:`gvfrl.malloc.keep_freed_memory`) on training speed.
 
-Runs ``bench_gvf.py --skip-sampling`` and ``bench_bcq.py`` (without d3rlpy) twice each, as
-child processes: once as the apps run (the setting applied) and once with
-``GVFRL_MALLOC=default`` (glibc's defaults), and prints one JSON line per figure:
+Runs ``bench_gvf.py --skip-sampling``, ``bench_ddpg.py --only updates`` and ``bench_bcq.py``
+(without d3rlpy) twice each, as child processes: once with the setting (as glibc environment
+variables, :func:`gvfrl.malloc.glibc_env`: what the apps set with ``mallopt``) and once with
+glibc's defaults (as the other benches run both of their sides), and prints one JSON line
+per figure:
 
 * ``malloc_gvf_train_steps_per_s_paper``: gvfrl's paper-sized GVF update, setting on
   (value) against off (baseline); ``..._eager_baseline``: the same for the eager baseline
   update of bench_gvf; ``..._light``: the light networks;
+* ``malloc_gvf_ddpg_updates_per_s`` and ``..._sota_baseline``: GVF-DDPG, ours and the sota
+  pattern;
 * ``malloc_bcq_updates_per_s_psi``: gvfrl's BCQ update on psi, on against off.
 
-The other benches apply the setting to both of their sides, so their ratios do not
-include it. Usage: python bench/bench_malloc.py
+The other benches run both sides with glibc's defaults, so their ratios do not include the
+setting. Usage: python bench/bench_malloc.py
 """
 
 from __future__ import annotations
@@ -21,15 +25,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+from gvfrl.malloc import glibc_env
+
 HERE = Path(__file__).parent
 
 
 def run(script: str, *args: str, default_malloc: bool) -> dict[str, dict]:
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    if default_malloc:
-        env["GVFRL_MALLOC"] = "default"
-    else:
-        env.pop("GVFRL_MALLOC", None)
+    for key in glibc_env():
+        env.pop(key, None)
+    if not default_malloc:
+        env.update(glibc_env())
     out = subprocess.run([sys.executable, str(HERE / script), *args], capture_output=True, text=True,
                          check=True, env=env).stdout
     return {r["name"]: r for r in (json.loads(x) for x in out.splitlines() if x.startswith("{"))}
@@ -47,6 +53,10 @@ def main() -> None:
         emit(f"malloc_{key}", gvf[False][key]["value"], gvf[True][key]["value"])
     key = "gvf_train_steps_per_s_paper"
     emit(f"malloc_{key}_eager_baseline", gvf[False][key]["baseline"], gvf[True][key]["baseline"])
+    ddpg = {flag: run("bench_ddpg.py", "--only", "updates", default_malloc=flag) for flag in (False, True)}
+    key = "gvf_ddpg_updates_per_s"
+    emit(f"malloc_{key}", ddpg[False][key]["value"], ddpg[True][key]["value"], "updates/s")
+    emit(f"malloc_{key}_sota_baseline", ddpg[False][key]["baseline"], ddpg[True][key]["baseline"], "updates/s")
     bcq = {flag: run("bench_bcq.py", "--d3rlpy-python", "/nonexistent", default_malloc=flag) for flag in (False, True)}
     key = "bcq_updates_per_s_psi"
     emit(f"malloc_{key}", bcq[False][key]["value"], bcq[True][key]["value"], "updates/s")

@@ -11,7 +11,7 @@ from torch import nn
 from torchrl.objectives import SoftUpdate
 
 from gvfrl.agents import BCQPerturbation, BCQPolicy, BCQTwinCritic, BCQVAE, make_bcq_networks
-from gvfrl.objectives import BCQLoss
+from gvfrl.objectives import BCQLoss, FusedSoftUpdate
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -140,10 +140,11 @@ def test_frozen_extractor_single_pass_matches_two_passes():
 
 
 # ---------------------------------------------------------------- target networks
-def test_target_unchanged_by_optimizer_and_moved_by_soft_update():
+@pytest.mark.parametrize("updater_cls", [SoftUpdate, FusedSoftUpdate])
+def test_target_unchanged_by_optimizer_and_moved_by_soft_update(updater_cls):
     loss, _ = make_loss()
     tau = 0.1
-    updater = SoftUpdate(loss, tau=tau)
+    updater = updater_cls(loss, tau=tau)
     opt = torch.optim.Adam(loss.parameters(), lr=1e-2)
     names = ("actor_network", "qvalue_network")
     before = {n: getattr(loss, f"target_{n}_params").clone() for n in names}
@@ -583,3 +584,23 @@ def test_e2e_with_the_fig10_image_encoder():
     policy = BCQPolicy(nets.actor, nets.qvalue, nets.vae, feature_extractor=extractor)
     action = policy(td.exclude("next", "action", "psi"))["action"]
     assert action.shape == (4, 2) and ((action >= LOW) & (action <= HIGH)).all()
+
+
+def test_fused_soft_update_equals_soft_update_over_steps_and_after_reload():
+    """FusedSoftUpdate moves every target exactly as SoftUpdate, also after load_state_dict."""
+    (a, _), (b, _) = make_loss(updater=False), make_loss(updater=False)
+    ua, ub = SoftUpdate(a, tau=0.2), FusedSoftUpdate(b, tau=0.2)
+    for step in range(3):
+        with torch.no_grad():
+            for la, lb in zip(a.parameters(), b.parameters()):
+                noise = torch.randn_like(la)
+                la.add_(noise)
+                lb.add_(noise)
+        ua.step()
+        ub.step()
+        if step == 1:  # a fresh copy of the state into b: storages may change
+            b.load_state_dict(a.state_dict())
+    sa, sb = a.state_dict(), b.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        torch.testing.assert_close(sb[k], sa[k], rtol=0, atol=1e-6, msg=k)

@@ -19,7 +19,7 @@ with ``num_envs = N`` the N envs step together and the N updates follow):
       one as b.) whose psi(s), psi(s') are recomputed with the current predictor, in one
       no-gradient forward over s and s' together (``psi_mode="recompute"``; "stored" uses
       psi written at collection time); target networks of actor and critic follow
-      ``SoftUpdate(tau=0.001)``; the predictor gets no gradient from the DDPG losses.
+      ``FusedSoftUpdate(tau=0.001)`` (TorchRL's SoftUpdate in one fused call); the predictor gets no gradient from the DDPG losses.
    The baselines run only c., on their own observation keys.
 
 :func:`train` is the entry point of ``python -m gvfrl.train algo=gvf_ddpg env=torcs``; it
@@ -48,13 +48,14 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 
 from torchrl.collectors import Collector
-from torchrl.objectives import DDPGLoss, SoftUpdate
+from torchrl.objectives import DDPGLoss
 from torchrl.record.loggers import CSVLogger
 
 from ..data.importance import ImportanceRatio
 from ..data.replay import TransitionReplay
 from ..gvf.policies import LastActionGaussian, UniformBox
 from ..objectives.precision import autocast, precision_dtype
+from ..objectives.target_update import FusedSoftUpdate
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
 from ..training_utils import make_adam, rng_state, save_atomic, set_rng_state, truncate_csv_logs
@@ -90,7 +91,7 @@ class OnlineDDPGAgent(torch.nn.Module):
         actor, critic: TensorDictModules (actor writes ``action``, critic
             ``state_action_value``).
         ddpg_loss (DDPGLoss), gvf_loss (GVFLoss), behavior_loss (BehaviorLoss).
-        target_updater (SoftUpdate): moves the actor/critic targets by ``target_tau``.
+        target_updater (FusedSoftUpdate): moves the actor/critic targets by ``target_tau``.
     """
 
     def __init__(self, cfg, max_speed_kmh: float) -> None:
@@ -121,7 +122,7 @@ class OnlineDDPGAgent(torch.nn.Module):
             channels_last=cfg.channels_last, speed_scale=self.speed_scale, autocast_dtype=low_precision)
         self.ddpg_loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True)
         self.ddpg_loss.make_value_estimator(gamma=cfg.gamma)
-        self.target_updater = SoftUpdate(self.ddpg_loss, tau=cfg.target_tau)
+        self.target_updater = FusedSoftUpdate(self.ddpg_loss, tau=cfg.target_tau)
         self.actor_optim = make_adam(self.ddpg_loss.actor_network_params.values(True, True), cfg.lr_actor, cfg.fused_adam)
         self.critic_optim = make_adam(self.ddpg_loss.value_network_params.values(True, True), cfg.lr_critic, cfg.fused_adam)
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.objectives import SoftUpdate
+from ..objectives.target_update import FusedSoftUpdate
 from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
@@ -201,7 +201,7 @@ class BCQTrainer:
                             kl_weight=config.kl_weight)
         self.loss.set_keys(state=self.state_key)
         self.loss.make_value_estimator(gamma=config.gamma)
-        self.updater = SoftUpdate(self.loss, tau=config.tau)
+        self.updater = FusedSoftUpdate(self.loss, tau=config.tau)
         self.optim = make_adam(self.loss.parameters(), config.lr, fused=True)
         self.step = 0
         self.out_dir = Path(out_dir) if out_dir is not None else None
