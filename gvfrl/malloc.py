@@ -7,12 +7,14 @@ page-faults its activation and gradient buffers in again (a 128 x 32 x 30 x 60 f
 activation is 7,200 pages). :func:`keep_freed_memory` raises the mmap threshold to its
 32 MiB maximum and stops trimming, so freed blocks are reused from the heap. Measured on
 this project's 2-core machine (bench/bench_malloc.py, same code with and without): the
-paper-sized GVF update runs 15% faster (the eager baseline update 20%); the light networks
-and BCQ on psi, whose tensors are small, change within the machine's noise (-5% to +2%).
+paper-sized GVF update +14%, GVF-DDPG +24% (the benches' baselines +15% and +45%); BCQ on
+psi unchanged; the light networks -5% to -10% (two runs). Hence a switch, off by default:
+``keep_freed_memory=true`` in the train and pipeline configs (on in ``+experiment=paper``
+and ``torcs_paper``), or a call to :func:`keep_freed_memory` in one's own script.
 
 It changes only the calling process, from the call on; memory freed by training stays
-reserved by the process (its peak, not more). The apps call it at start-up unless
-``GVFRL_MALLOC=default`` is set; it is a no-op where glibc is not the C library.
+reserved by the process (its peak, not more). ``GVFRL_MALLOC=default`` in the environment
+turns the call into a no-op, as does a C library other than glibc.
 """
 
 from __future__ import annotations

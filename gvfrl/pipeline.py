@@ -52,6 +52,7 @@ class PipelineConfig:
     methods: List[str] = field(default_factory=lambda: ["gvf_bcq", "mpc", "pure_pursuit"])
     workers: int = 2
     progress: bool = True
+    keep_freed_memory: bool = False  # for the train stages (gvfrl.malloc; on in +experiment=paper)
 
 
 def _register():
@@ -107,7 +108,7 @@ def _train(cfg, out: Path, ds: Path, algo: str) -> Path:
     overrides = list(cfg.train_overrides if algo == "gvf_bcq" else cfg.e2e_overrides)
     c = compose("train", overrides=[f"algo={algo}", f"dataset={ds}", f"out_dir={tdir}",
                                     f"seed={cfg.seed}", f"progress={str(cfg.progress).lower()}",
-                                    *overrides])
+                                    f"keep_freed_memory={str(cfg.keep_freed_memory).lower()}", *overrides])
     if not (tdir / "policy.pt").exists():
         train_run(c)
     else:
@@ -159,8 +160,6 @@ def _combine(out: Path, rows: list[dict]) -> Path:
 
 
 def run_pipeline(cfg) -> Path:
-    from .malloc import keep_freed_memory
-    keep_freed_memory()  # see gvfrl.malloc
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()

@@ -42,6 +42,9 @@ class TrainConfig:
     out_dir: Optional[str] = None  # None: Hydra's run folder
     resume: bool = True
     progress: bool = True
+    # glibc keeps freed memory for reuse (gvfrl.malloc): +14% (paper-sized GVF) to +24%
+    # (GVF-DDPG) updates/s, but -5 to -10% with the light networks; on at the paper's scale
+    keep_freed_memory: bool = False
 
 
 def register_configs():
@@ -155,8 +158,9 @@ def run_offline(cfg, out: Path) -> dict:
 
 def run(cfg) -> dict:
     """Train the configured algorithm; returns a summary (also written to the run folder)."""
-    from .malloc import keep_freed_memory
-    keep_freed_memory()  # reuse freed tensor memory instead of page-faulting it in each step
+    if cfg.get("keep_freed_memory", False):
+        from .malloc import keep_freed_memory
+        keep_freed_memory()  # reuse freed tensor memory instead of page-faulting it in each step
     out = _out_dir(cfg)
     out.mkdir(parents=True, exist_ok=True)
     name = cfg.algo.name

@@ -127,3 +127,18 @@ def test_keep_freed_memory_applies_once_and_honours_the_opt_out(monkeypatch):
     assert m.keep_freed_memory() is True  # idempotent
     env = m.glibc_env()
     assert env["MALLOC_MMAP_THRESHOLD_"] == str(32 * 1024 * 1024)
+
+
+def test_keep_freed_memory_is_a_config_switch_on_at_the_paper_scale():
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from gvfrl.pipeline import _register
+
+    _register()
+    conf = Path(__file__).parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        assert compose("pipeline").keep_freed_memory is False  # the demo: light networks
+        assert compose("pipeline", overrides=["+experiment=paper"]).keep_freed_memory is True
+        assert compose("train", overrides=["+experiment=torcs_paper"]).keep_freed_memory is True

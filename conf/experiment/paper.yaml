@@ -11,3 +11,4 @@ eval_roads: [rectangle_round, oval, complex, rectangle_round-D, oval-D, complex-
 eval_speeds: [0.25, 0.4]
 eval_directions: [ccw, cw]
 eval_seconds: 300.0
+keep_freed_memory: true  # gvfrl.malloc: faster updates with the paper-sized networks

@@ -14,3 +14,4 @@ hydra:
       seed: 0,1,2,3,4
 algo:
   total_frames: 1000000
+keep_freed_memory: true  # gvfrl.malloc: faster updates with the paper-sized networks
