@@ -22,7 +22,7 @@ Prints one JSON line per figure:
 * ``*_updates_per_s_bf16``: ours with ``algo.precision=bf16`` (convolutions under bfloat16
   autocast) against the same float32 baseline.
 
-Options: ``--batch`` (default 128, the batch of the runs), ``--updates`` (default 5 alternated rounds after 2 warm-up, fastest kept),
+Options: ``--batch`` (default 128, the batch of the runs), ``--updates`` (default 10 alternated rounds after 2 warm-up, fastest kept),
 ``--frames`` (collector frames, default 60), ``--light`` (light conv channels), ``--threads``.
 """
 
@@ -218,7 +218,7 @@ def bench_collector(args):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=128)
-    p.add_argument("--updates", type=int, default=5, help="alternated rounds (fastest update kept)")
+    p.add_argument("--updates", type=int, default=10, help="alternated rounds (fastest update kept)")
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--light", action="store_true")
     p.add_argument("--threads", type=int, default=1)
