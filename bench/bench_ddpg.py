@@ -8,8 +8,11 @@ Prints one JSON line per figure:
   as one batched env (:class:`gvfrl.envs.BatchedGymEnv`, ``algo.num_envs = N``); baseline =
   the sota-implementations/ddpg pattern with ``env_per_collector = N``:
   ``ParallelEnv(N, EnvCreator(GymWrapper(env)), serial_for_single=True)`` + InitTracker and
-  ``Collector(env, policy)`` with its defaults, NCHW networks. N = 1 (the paper's one env and
-  the example's default) and N = 8. ``env_fps_collector_1env_vs_bare_env``: ours at N = 1
+  ``Collector(env, policy)`` with its defaults, NCHW networks (the example's other env
+  transforms, StepCounter, DoubleToFloat and RewardSum, are left out: a lighter baseline).
+  N = 1 (the paper's one env and the example's default) and N = 8;
+  ``env_fps_collector_8env_vs_serialenv``: the same baseline with TorchRL's in-process
+  ``SerialEnv(8)`` instead of processes. ``env_fps_collector_1env_vs_bare_env``: ours at N = 1
   against the bare gymnasium env stepped with a constant action (the share of the
   simulator's speed left after policy and collector).
 * ``gvf_ddpg_updates_per_s``: one full GVF-DDPG update (GVF TD step on a rho batch,
@@ -173,7 +176,7 @@ def _sota_env(env_container: dict):
 def bench_collector(args):
     import functools
 
-    from torchrl.envs import EnvCreator, InitTracker, ParallelEnv, TransformedEnv
+    from torchrl.envs import EnvCreator, InitTracker, ParallelEnv, SerialEnv, TransformedEnv
 
     env_cfg = OmegaConf.structured(TorcsEnvConfig(roads=["dirt-2"]))
     raw = make_env_from_config(env_cfg)
@@ -189,7 +192,8 @@ def bench_collector(args):
     for n in (1, 8):
         rates = {}
         frames = args.frames * n
-        for side in ("ours", "sota", "ours", "sota"):  # alternated, best kept
+        sides = ("ours", "sota", "serial") if n > 1 else ("ours", "sota")
+        for side in sides * 2:  # alternated, best kept
             fast = side == "ours"
             torch.set_num_threads(args.threads)  # ParallelEnv's shutdown changes the count
             torch.manual_seed(0)
@@ -197,9 +201,14 @@ def bench_collector(args):
             if fast:  # the training collector (gvfrl.agents.ddpg, algo.num_envs = n)
                 env = make_online_env(env_cfg, seed=0, num_envs=n)
                 kw = dict(trust_policy=True)
-            else:  # sota-implementations/ddpg: ParallelEnv(env_per_collector) + Collector(env, policy)
+            elif side == "sota":  # sota-implementations/ddpg: ParallelEnv(env_per_collector) + Collector(env, policy)
                 env = TransformedEnv(ParallelEnv(n, EnvCreator(functools.partial(_sota_env, container)),
                                                  serial_for_single=True, num_threads=args.threads),
+                                     InitTracker())
+                env.set_seed(0)
+                kw = {}
+            else:  # the same with TorchRL's in-process batched env (no processes)
+                env = TransformedEnv(SerialEnv(n, EnvCreator(functools.partial(_sota_env, container))),
                                      InitTracker())
                 env.set_seed(0)
                 kw = {}
@@ -211,6 +220,8 @@ def bench_collector(args):
             rates[side] = max(rates.get(side, 0.0), fps)
         torch.set_num_threads(args.threads)
         emit(f"env_fps_collector_{n}env", rates["ours"], "frames/s", rates["sota"])
+        if n > 1:
+            emit(f"env_fps_collector_{n}env_vs_serialenv", rates["ours"], "frames/s", rates["serial"])
         if n == 1:
             emit("env_fps_collector_1env_vs_bare_env", rates["ours"], "frames/s", raw_fps)
 

@@ -52,7 +52,9 @@ class PipelineConfig:
     methods: List[str] = field(default_factory=lambda: ["gvf_bcq", "mpc", "pure_pursuit"])
     workers: int = 2
     progress: bool = True
-    keep_freed_memory: bool = False  # for the train stages (gvfrl.malloc; on in +experiment=paper)
+    # gvfrl.malloc, applied when the first train stage starts and kept by this process for
+    # the stages after it; on in +experiment=paper
+    keep_freed_memory: bool = False
 
 
 def _register():

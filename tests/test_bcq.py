@@ -604,3 +604,19 @@ def test_fused_soft_update_equals_soft_update_over_steps_and_after_reload():
     assert sa.keys() == sb.keys()
     for k in sa:
         torch.testing.assert_close(sb[k], sa[k], rtol=0, atol=1e-6, msg=k)
+
+
+def test_fused_soft_update_follows_replaced_parameter_storage():
+    """``p.data = ...`` between steps: the update reads the new storage, as SoftUpdate does."""
+    (a, _), (b, _) = make_loss(updater=False), make_loss(updater=False)
+    ua, ub = SoftUpdate(a, tau=0.3), FusedSoftUpdate(b, tau=0.3)
+    ua.step()
+    ub.step()
+    for la, lb in zip(a.actor_network_params.values(True, True), b.actor_network_params.values(True, True)):
+        fresh = la.data.clone() + 1.0
+        la.data = fresh
+        lb.data = fresh.clone()
+    ua.step()
+    ub.step()
+    for key, value in a.target_actor_network_params.items(True, True):
+        torch.testing.assert_close(b.target_actor_network_params.get(key), value, rtol=0, atol=1e-6)

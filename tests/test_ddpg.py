@@ -198,6 +198,38 @@ def test_resume_equals_uninterrupted_run(tmp_path, num_envs):
     assert qa == qb
 
 
+def test_resume_from_a_checkpoint_of_the_unbatched_env(tmp_path):
+    """Checkpoints written before num_envs (GymWrapper env: one pickled env, an unbatched
+    carrier) resume into the batched env of one, as the batched checkpoint does."""
+    import pickle
+
+    algo, env = tiny_algo("gvf_ddpg"), tiny_env()
+    a = OnlineDDPGTrainer(algo, env, 3, tmp_path / "a")
+    a.train(max_frames=15)
+    a.close()
+    def load(unbatched):  # a fresh copy each time: training mutates loaded optimizer/replay tensors
+        st = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=False)
+        if unbatched:
+            st.update(carrier=st["carrier"][0], env=pickle.dumps(pickle.loads(st["env"])[0]))
+        return st
+
+    state = load(False)
+    summaries, carriers = [], []
+    for name, unbatched in (("b", False), ("c", True)):  # one after the other: the RNGs are global
+        t = OnlineDDPGTrainer(algo, env, 3, tmp_path / name)
+        t.load_state_dict(load(unbatched))
+        carriers.append(t.collector._carrier.clone())
+        summaries.append(t.train())
+        t.close()
+    assert (carriers[0] == carriers[1]).all()
+    assert summaries[0]["final_eval"] == summaries[1]["final_eval"]
+    wrong = dict(state, carrier=state["carrier"].expand(2).clone())
+    d = OnlineDDPGTrainer(algo, env, 3, tmp_path / "d")
+    with pytest.raises(ValueError, match=r"carrier has batch size \(2,\).*algo.num_envs = 1"):
+        d.load_state_dict(wrong)
+    d.close()
+
+
 # ----------------------------------------------------------------- configs
 def test_every_algo_file_and_launcher_composes():
     from hydra import compose, initialize_config_dir

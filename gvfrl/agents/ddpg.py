@@ -402,10 +402,16 @@ class OnlineDDPGTrainer:
         self.agent.load_optim_state(state["optim"])
         if state["replay"] is not None:
             self.replay.load_state_dict(state["replay"])
+        carrier = state["carrier"]
+        if carrier.batch_dims == 0:  # written by a GymWrapper (unbatched) env, before num_envs
+            carrier = carrier.unsqueeze(0)
+        if carrier.batch_size != self.env.batch_size:
+            raise ValueError(f"checkpoint's collector carrier has batch size {tuple(carrier.batch_size)}, "
+                             f"the env {tuple(self.env.batch_size)} (algo.num_envs = {self.cfg.num_envs})")
         self._restore_envs(state["env"])
         self.collector = self._make_collector(self.cfg.total_frames - self.frames)
         self._restore_envs(state["env"])  # building the collector reset the envs
-        self.collector._carrier.update(state["carrier"])
+        self.collector._carrier.update(carrier)
         set_rng_state(state["rng"])
 
     def _restore_envs(self, blob: bytes) -> None:

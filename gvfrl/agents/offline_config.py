@@ -9,7 +9,9 @@ values.
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 
 __all__ = ["GVFSection", "BCQSection", "GVFAlgoConfig", "BCQAlgoConfig", "register_configs",
@@ -19,18 +21,21 @@ __all__ = ["GVFSection", "BCQSection", "GVFAlgoConfig", "BCQAlgoConfig", "regist
 def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = ("seed",)) -> type:
     """A Hydra schema with the fields and defaults of ``trainer_config`` (minus ``exclude``).
 
-    Tuples/sequences become lists (OmegaConf stores lists); every other default keeps its
-    type. Built from the trainer's dataclass, so the two cannot drift apart.
+    Sequence-typed fields become lists (OmegaConf stores lists); every other field keeps its
+    declared type. Built from the trainer's dataclass, so the two cannot drift apart.
     """
+    hints = typing.get_type_hints(trainer_config)
     fields = []
     for f in dataclasses.fields(trainer_config):
         if f.name in exclude:
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if isinstance(default, (tuple, list)):
+        declared = hints[f.name]
+        origin = typing.get_origin(declared) or declared
+        if isinstance(default, (tuple, list)) or origin in (list, tuple, collections.abc.Sequence):
             fields.append((f.name, list, field(default_factory=lambda d=tuple(default): list(d))))
         else:
-            fields.append((f.name, type(default), field(default=default)))
+            fields.append((f.name, declared, field(default=default)))
     schema = dataclasses.make_dataclass(name, fields)
     schema.__module__ = __name__
     schema.__doc__ = f"The ``{trainer_config.__name__}`` fields as a Hydra section (see the module doc)."

@@ -59,22 +59,36 @@ def _fused_linear_relu_available() -> bool:
     return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 
 
+def _mkldnn_bf16_native() -> bool:
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
 _FUSED_LINEAR_RELU = _fused_linear_relu_available()
+_FUSED_BF16 = _FUSED_LINEAR_RELU and _mkldnn_bf16_native()
 
 
 def mlp_no_grad(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     """``layers(x)`` for inference (no autograd graph), with each ``Linear -> ReLU`` pair run
     as one oneDNN matmul with a ReLU post-op on CPU.
 
-    The same arithmetic as ``layers(x)`` (bias add and ReLU happen on the matmul's output in
-    the kernel instead of in two more passes over it); under CPU autocast the inputs, weights
-    and bias are cast to the autocast dtype first, as autocast does for ``nn.Linear``.
-    ``layers`` may hold ``nn.Linear``, ``nn.ReLU`` and any other module (run as is). Without
-    oneDNN, on other devices, or with gradients enabled it is ``layers(x)``.
+    The same computation as ``layers(x)`` (bias add and ReLU happen on the matmul's output in
+    the kernel instead of in two more passes over it; results agree to float rounding, as
+    the kernels may sum in another order); under CPU bfloat16 autocast the inputs, weights and
+    bias are cast to bfloat16 first, as autocast does for ``nn.Linear``. ``layers`` may hold
+    ``nn.Linear``, ``nn.ReLU`` and any other module (run as is). Without oneDNN (or with
+    ``torch.backends.mkldnn.enabled`` off), on other devices, with gradients enabled, under
+    float16 autocast, or under bfloat16 autocast on a CPU without native bfloat16 support, it
+    is ``layers(x)``.
     """
-    if torch.is_grad_enabled() or x.device.type != "cpu" or not _FUSED_LINEAR_RELU:
+    if (torch.is_grad_enabled() or x.device.type != "cpu" or not _FUSED_LINEAR_RELU
+            or not torch.backends.mkldnn.enabled):
         return layers(x)
     dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else None
+    if (dtype is not None and dtype != torch.bfloat16) or (dtype is not None and not _FUSED_BF16):
+        return layers(x)  # float16 autocast, or bfloat16 without native support: nn.Linear's kernels
     mods = list(layers)
     i = 0
     while i < len(mods):
