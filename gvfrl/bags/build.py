@@ -283,7 +283,7 @@ def _compact(tmp: Path, data, keep: list[int], order: list[int], plans) -> objec
     sub = data[mask]
     remap = {old: new for new, old in enumerate(k for k, i in enumerate(order) if i in kept)}
     sub["bag_id"] = torch.tensor([remap[int(b)] for b in sub["bag_id"].tolist()], dtype=torch.int32)
-    new = sub.memmap(tmp / "data_compact", num_threads=0)
+    sub.memmap(tmp / "data_compact", num_threads=0)
     del data, sub
     shutil.rmtree(tmp / "data")
     (tmp / "data_compact").rename(tmp / "data")

@@ -91,7 +91,7 @@ def _stamp(msg, t_bag: int, s: StreamConfig, bag, start_ns: int) -> int:
         return t_bag
     h = getattr(msg, "header", None)
     if h is None:
-        raise BagError(bag, f"message type has no header; set stamp: bag for this stream", topic=s.topic,
+        raise BagError(bag, "message type has no header; set stamp: bag for this stream", topic=s.topic,
                        time=(t_bag - start_ns) * 1e-9)
     return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
 
