@@ -29,7 +29,7 @@ _M_TRIM_THRESHOLD = -1
 _M_TOP_PAD = -2
 _M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_MAX = 32 * 1024 * 1024  #: glibc's largest allowed mmap threshold on 64-bit (bytes)
-_TRIM_THRESHOLD = 1 << 62
+_TRIM_THRESHOLD = 2**31 - 1  # bytes: mallopt takes an int; trimming only above 2 GiB free
 _TOP_PAD = 64 * 1024 * 1024
 
 _applied: bool | None = None
@@ -59,7 +59,7 @@ def keep_freed_memory(force: bool = False) -> bool:
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     ok = all(mallopt(param, value) == 1 for param, value in (
         (_M_MMAP_THRESHOLD, MMAP_THRESHOLD_MAX),
-        (_M_TRIM_THRESHOLD, min(_TRIM_THRESHOLD, 2**31 - 1)),
+        (_M_TRIM_THRESHOLD, _TRIM_THRESHOLD),
         (_M_TOP_PAD, _TOP_PAD),
     ))
     _applied = ok
@@ -69,5 +69,5 @@ def keep_freed_memory(force: bool = False) -> bool:
 def glibc_env() -> dict[str, str]:
     """The same settings as glibc environment variables, for a child process that cannot
     import gvfrl (e.g. a benchmark baseline in another virtual environment)."""
-    return {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD_MAX), "MALLOC_TRIM_THRESHOLD_": str(2**31 - 1),
+    return {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD_MAX), "MALLOC_TRIM_THRESHOLD_": str(_TRIM_THRESHOLD),
             "MALLOC_TOP_PAD_": str(_TOP_PAD)}

@@ -14,6 +14,9 @@ import dataclasses
 import typing
 from dataclasses import dataclass, field
 
+from ..gvf.trainer import GVFTrainConfig
+from .offline import BCQTrainConfig
+
 __all__ = ["GVFSection", "BCQSection", "GVFAlgoConfig", "BCQAlgoConfig", "register_configs",
            "gvf_train_config", "bcq_train_config"]
 
@@ -42,14 +45,8 @@ def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = (
     return schema
 
 
-def _trainer_configs() -> tuple[type, type]:
-    from ..gvf.trainer import GVFTrainConfig
-    from .offline import BCQTrainConfig
-    return GVFTrainConfig, BCQTrainConfig
-
-
-GVFSection = section_schema("GVFSection", _trainer_configs()[0])
-BCQSection = section_schema("BCQSection", _trainer_configs()[1])
+GVFSection = section_schema("GVFSection", GVFTrainConfig)
+BCQSection = section_schema("BCQSection", BCQTrainConfig)
 
 
 @dataclass
@@ -83,7 +80,6 @@ def _plain(section) -> dict:
 
 def gvf_train_config(section, seed: int):
     """GVFTrainConfig of the ``algo.gvf`` section; a bad value is reported under that path."""
-    from ..gvf.trainer import GVFTrainConfig
     try:
         return GVFTrainConfig(**_plain(section), seed=seed)
     except ValueError as err:
@@ -92,7 +88,6 @@ def gvf_train_config(section, seed: int):
 
 def bcq_train_config(section, seed: int):
     """BCQTrainConfig of the ``algo.bcq`` section; a bad value is reported under that path."""
-    from .offline import BCQTrainConfig
     try:
         return BCQTrainConfig(**_plain(section), seed=seed)
     except ValueError as err:

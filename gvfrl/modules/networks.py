@@ -87,7 +87,7 @@ def mlp_no_grad(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
             or not torch.backends.mkldnn.enabled):
         return layers(x)
     dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else None
-    if (dtype is not None and dtype != torch.bfloat16) or (dtype is not None and not _FUSED_BF16):
+    if dtype is not None and (dtype != torch.bfloat16 or not _FUSED_BF16):
         return layers(x)  # float16 autocast, or bfloat16 without native support: nn.Linear's kernels
     mods = list(layers)
     i = 0
