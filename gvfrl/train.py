@@ -42,6 +42,11 @@ class TrainConfig:
     out_dir: Optional[str] = None  # None: Hydra's run folder
     resume: bool = True
     progress: bool = True
+    # where the networks, optimizers and updates run: auto (CUDA when present) | cpu | cuda | cuda:N
+    device: str = "auto"
+    # torch.compile of the update step; CUDA graphs around it (CUDA only) - sota's flags
+    compile: bool = False
+    cudagraphs: bool = False
     # glibc keeps freed memory for reuse (gvfrl.malloc): +14% (paper-sized GVF) to +24%
     # (GVF-DDPG) updates/s, but -5 to -10% with the light networks; on at the paper's scale
     keep_freed_memory: bool = False
@@ -73,42 +78,40 @@ def _mark_done(path: Path, info: dict) -> None:
     (path / "DONE").write_text(json.dumps(info, indent=2))
 
 
+def _runtime(cfg) -> dict:
+    """The run options every trainer takes: device, compile, cudagraphs."""
+    return {"device": cfg.get("device", "auto"), "compile": bool(cfg.get("compile", False)),
+            "cudagraphs": bool(cfg.get("cudagraphs", False))}
+
+
+def _prepare(trainer, cfg, folder: Path, what: str):
+    """Resume (``resume=true``) or refuse to overwrite an existing run."""
+    if cfg.resume:
+        trainer.resume()
+    elif (folder / "checkpoint.pt").exists():
+        raise FileExistsError(f"{folder}: a {what} run is there; use resume=true to continue it or "
+                              "another out_dir")
+
+
 def train_gvf(cfg, ds, out: Path):
     """Stage 1: GVF predictor + discriminator; returns the trainer (finished)."""
+    import dataclasses
     from .agents.offline_config import gvf_train_config
     from .gvf.trainer import GVFTrainer
     gcfg = gvf_train_config(cfg.algo.gvf, cfg.seed)
-    hw = list(ds.get("pixels").shape[-2:])
-    if hw != list(gcfg.image_hw):
-        raise ValueError(f"algo.gvf.image_hw={list(gcfg.image_hw)} but the dataset's images are "
-                         f"{hw[0]}x{hw[1]} ({cfg.dataset}): set algo.gvf.image_hw={hw}")
+    # the image size is the dataset's, derived here once and saved with the predictor
+    gcfg = dataclasses.replace(gcfg, image_hw=tuple(int(v) for v in ds.get("pixels").shape[-2:]))
     gdir = out / "gvf"
-    trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir)
-    if cfg.resume:
-        trainer.resume()
-    elif (gdir / "checkpoint.pt").exists():
-        raise FileExistsError(f"{gdir}: a GVF run is there; use resume=true to continue it or "
-                              "another out_dir")
+    trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir, **_runtime(cfg))
+    _prepare(trainer, cfg, gdir, "GVF")
     if not (_done(gdir) and trainer.step >= gcfg.total_updates):
         t0 = time.time()
-        _train_with_progress(trainer, gcfg.total_updates, "gvf", cfg.progress)
+        trainer.train(progress=cfg.progress, trace=False)
         hist = trainer.history[-min(len(trainer.history), 100):]
         _mark_done(gdir, {"updates": trainer.step, "seconds": time.time() - t0,
-                          "final": {k: sum(h[k] for h in hist) / max(len(hist), 1)
+                          "final": {k: sum(float(h[k]) for h in hist) / max(len(hist), 1)
                                     for k in (hist[0] if hist else {})}})
     return trainer, gcfg
-
-
-def _train_with_progress(trainer, total: int, desc: str, progress: bool) -> None:
-    from tqdm.auto import tqdm
-    bar = tqdm(total=total, initial=trainer.step, desc=desc, disable=not progress)
-    chunk = max(trainer.config.checkpoint_every or total, 1)
-    while trainer.step < total:
-        n = min(chunk, total - trainer.step)
-        before = trainer.step
-        trainer.train(n)
-        bar.update(trainer.step - before)
-    bar.close()
 
 
 def run_offline(cfg, out: Path) -> dict:
@@ -124,7 +127,7 @@ def run_offline(cfg, out: Path) -> dict:
         gtrainer, gcfg = train_gvf(cfg, ds, out)
         summary["gvf"] = json.loads((out / "gvf" / "DONE").read_text())
         predictor = gtrainer.predictor
-        n_phi = len(gcfg.cumulant_names) * len(gcfg.gammas)
+        n_phi = len(gcfg.cumulants) * len(gcfg.gammas)
         torch.save({"state_dict": predictor.state_dict(), "n_phi": n_phi, "light": gcfg.light,
                     "gammas": list(gcfg.gammas), "image_hw": list(gcfg.image_hw)},
                    out / "predictor.pt")
@@ -134,22 +137,18 @@ def run_offline(cfg, out: Path) -> dict:
     gen = torch.Generator().manual_seed(cfg.seed)
     if name == "gvf_bcq":
         sampler = PsiTable(ds, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)
-        trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out / "bcq")
+        trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out / "bcq", **_runtime(cfg))
         spec = {"n_phi": n_phi, "light": gcfg.light, "image_hw": list(gcfg.image_hw),
                 "gammas": list(gcfg.gammas)}
     else:
         sampler = ImageTransitions(ds, flip=bcfg.flip, generator=gen)
         ext = make_e2e_extractor(*ds.get("pixels").shape[-2:], light=bcfg.light)
         trainer = BCQTrainer(bcfg, sampler, ext.module.out_features, feature_extractor=ext,
-                             out_dir=out / "bcq")
+                             out_dir=out / "bcq", **_runtime(cfg))
         spec = {"image_hw": list(ds.get("pixels").shape[-2:])}
-    if cfg.resume:
-        trainer.resume()
-    elif (out / "bcq" / "checkpoint.pt").exists():
-        raise FileExistsError(f"{out / 'bcq'}: a BCQ run is there; use resume=true to continue "
-                              "it or another out_dir")
+    _prepare(trainer, cfg, out / "bcq", "BCQ")
     t0 = time.time()
-    _train_with_progress(trainer, bcfg.total_updates, "bcq", cfg.progress)
+    trainer.train(progress=cfg.progress, trace=False)
     spec["policy_samples"] = int(cfg.algo.policy_samples)
     save_policy(out / "policy.pt", name, trainer, predictor if name == "gvf_bcq" else None, spec)
     summary["bcq"] = {"updates": trainer.step, "seconds": time.time() - t0}

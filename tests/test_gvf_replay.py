@@ -172,10 +172,12 @@ def test_proportional_draw_equals_torchrl_sampler(dataset):
             from gvfrl.data.replay import _write_rho
             _write_rho(replay.buffer, torch.tensor([3, 4]), torch.zeros(2), "rho")
         state = replay.generator.get_state()
-        ours = _draw_proportional(replay.buffer, n, 500, replay.generator)
+        ours, total = _draw_proportional(replay.buffer, n, 500, replay.generator)
         replay.generator.set_state(state)
         ref, _ = replay.buffer.sampler.sample(replay.buffer.storage, 500)
         assert torch.equal(ours, ref)
+        # the total it returns (rho_bar * n, carried by the batch) is the stored rho's sum
+        assert total == pytest.approx(float(replay.stored()["rho"].double().sum()), rel=1e-6)
         if zero_rho:
             assert not torch.isin(ours, torch.tensor([3, 4])).any()
 

@@ -147,14 +147,28 @@ def _conf():
 
 
 def test_hydra_sections_mirror_trainer_configs():
-    """The Hydra schemas carry exactly the trainers' fields (a new field cannot be missed)."""
+    """The Hydra schemas carry exactly the trainers' fields (a new field cannot be missed),
+    plus unset placeholders for the renamed keys; image_hw is the dataset's, not a setting."""
     import dataclasses
-    from gvfrl.agents.offline_config import BCQSection, GVFSection
+    from gvfrl.agents.offline_config import GVF_RENAMED, BCQSection, GVFSection
     from gvfrl.gvf.trainer import GVFTrainConfig
     names = lambda c: {f.name for f in dataclasses.fields(c)}  # noqa: E731
-    assert names(GVFSection) == names(GVFTrainConfig) - {"seed"}
-    assert names(BCQSection) == names(BCQTrainConfig) - {"seed"}
+    assert names(GVFSection) == names(GVFTrainConfig) - {"seed", "image_hw"} | set(GVF_RENAMED)
+    assert names(BCQSection) == names(BCQTrainConfig) - {"seed"} | set(BCQTrainConfig.RENAMED)
     for sec, full in ((GVFSection(), GVFTrainConfig()), (BCQSection(), BCQTrainConfig())):
-        for n in names(type(sec)):
+        for n in names(type(sec)) - set(GVF_RENAMED) - set(BCQTrainConfig.RENAMED):
             assert list(getattr(sec, n)) == list(getattr(full, n)) if isinstance(
                 getattr(sec, n), list) else getattr(sec, n) == getattr(full, n), n
+
+
+@pytest.mark.parametrize("override, new", [("algo.bcq.phi=0.1", "algo.bcq.action_flexibility"),
+                                           ("algo.bcq.tau=0.01", "algo.bcq.target_update_rate"),
+                                           ("algo.gvf.cumulant_names=[alpha]", "algo.gvf.cumulants")])
+def test_renamed_keys_name_their_new_name(override, new):
+    from hydra import compose
+    from gvfrl.agents.offline_config import bcq_train_config, gvf_train_config
+    with _conf():
+        cfg = compose("train", overrides=["algo=gvf_bcq", override])
+    with pytest.raises(ValueError, match=f"renamed: use {new}"):
+        (bcq_train_config if ".bcq." in override else gvf_train_config)(
+            getattr(cfg.algo, override.split(".")[1]), 0)

@@ -281,7 +281,7 @@ def make_bcq_networks(
     hidden: int = 256,
     latent_dim: int = 4,
     *,
-    phi: float = 0.05,
+    action_flexibility: float = 0.05,
     latent_clip: float = 0.5,
     num_qvalue_nets: int = 2,
     device: torch.device | str | None = None,
@@ -289,11 +289,11 @@ def make_bcq_networks(
     """Build the BCQ actor (perturbation), twin critics and VAE for a ``state_dim`` state.
 
     Defaults follow the paper appendix (hidden 256, latent 4, Jackal box) and the reference
-    code (phi 0.05, latent clip 0.5, two critics).
+    code (action_flexibility 0.05, latent clip 0.5, two critics).
     """
     if state_dim <= 0:
         raise ValueError(f"make_bcq_networks: state_dim must be positive, got {state_dim}")
-    actor = BCQPerturbation(state_dim, action_low, action_high, phi=phi, hidden=hidden)
+    actor = BCQPerturbation(state_dim, action_low, action_high, phi=action_flexibility, hidden=hidden)
     qvalue = BCQTwinCritic(state_dim, actor.action_dim, hidden=hidden, num_qvalue_nets=num_qvalue_nets)
     vae = BCQVAE(state_dim, action_low, action_high, latent_dim=latent_dim, hidden=hidden, latent_clip=latent_clip)
     return BCQNetworks(actor.to(device), qvalue.to(device), vae.to(device))

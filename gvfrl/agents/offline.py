@@ -10,8 +10,9 @@ Reward of the transition (t -> t+1): ``r = v_{t+1} (cos beta_{t+1} - |alpha_{t+1
 the Jackal reward, docs/method.md). The data never ends in a true terminal (a segment break
 is not a terminal): BCQ bootstraps through every transition.
 
-Both trainers checkpoint (models, optimizer, step, RNG, sampler generator) and resume exactly;
-a non-finite loss saves a checkpoint and raises :class:`NonFiniteLossError`.
+Both run on the shared run loop (:class:`gvfrl.training.RunLoop`): checkpoints (models,
+optimizer, step, every RNG, the sampler's generator), exact resume with a config check, the
+NaN stop (:class:`~gvfrl.training.NonFiniteLossError`), CSV logs every ``log_every`` updates.
 """
 
 from __future__ import annotations
@@ -24,14 +25,12 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from ..objectives.target_update import FusedSoftUpdate
-from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
 from ..data.replay import OfflineReplay
-from ..gvf.trainer import NonFiniteLossError
-from ..training_utils import (flush_csv_logger, make_adam, rng_state, save_atomic, set_rng_state,
-                              truncate_csv_logs)
+from ..objectives.precision import precision_dtype
+from ..objectives.target_update import FusedSoftUpdate
+from ..training import RunLoop, compile_step, make_adam, save_atomic, seed_everything
 from ..modules.networks import (LIGHT_CHANNELS, PAPER_CHANNELS, ImageStateEncoder,
                                 PredictiveRepresentation)
 from ..objectives.bcq import BCQLoss
@@ -50,9 +49,12 @@ class BCQTrainConfig:
     total_updates: BCQ updates [paper: 5M for GVF-BCQ, 10M for E2E-BCQ]; batch_size [paper 128];
     lr [paper 1e-4]; gamma [choice 0.99, ref]; hidden [paper 256]; latent_dim [paper 4];
     kl_weight [paper 0.5]; num_action_samples (target and policy) [ref 10]; lmbda [ref 0.75];
-    phi (perturbation range fraction) [ref 0.05]; tau (target update) [ref 0.005];
-    action_low/high [paper: steer +-pi/2 rad, speed 0.1..0.6 m/s]; flip [paper];
-    light: E2E light extractor [choice]; log_every, checkpoint_every (updates); seed.
+    action_flexibility: perturbation range as a fraction of the action half range [ref 0.05,
+    the reference's "phi"; d3rlpy's name]; target_update_rate: soft-update rate of the target
+    networks [ref 0.005, the reference's "tau"]; action_low/high [paper: steer +-pi/2 rad,
+    speed 0.1..0.6 m/s]; flip [paper]; light: E2E light extractor [choice]; precision: "fp32"
+    | "bf16" autocast of BCQLoss's no-grad target passes [speed]; log_every, checkpoint_every
+    (updates); seed.
     """
 
     total_updates: int = 5_000_000
@@ -64,12 +66,13 @@ class BCQTrainConfig:
     kl_weight: float = 0.5
     num_action_samples: int = 10
     lmbda: float = 0.75
-    phi: float = 0.05
-    tau: float = 0.005
+    action_flexibility: float = 0.05
+    target_update_rate: float = 0.005
     action_low: list = field(default_factory=lambda: [-math.pi / 2, 0.1])
     action_high: list = field(default_factory=lambda: [math.pi / 2, 0.6])
     flip: bool = True
     light: bool = False
+    precision: str = "fp32"
     log_every: int = 100
     checkpoint_every: int = 10_000
     seed: int = 0
@@ -79,8 +82,22 @@ class BCQTrainConfig:
                      "log_every"):
             if getattr(self, name) < (0 if name == "total_updates" else 1):
                 raise ValueError(f"BCQTrainConfig.{name} has an invalid value: {getattr(self, name)!r}")
-        if not (self.lr > 0 and 0 <= self.gamma < 1 and 0 < self.tau <= 1):
-            raise ValueError(f"BCQTrainConfig: lr {self.lr}, gamma {self.gamma}, tau {self.tau} out of range")
+        if not (self.lr > 0 and 0 <= self.gamma < 1 and 0 < self.target_update_rate <= 1):
+            raise ValueError(f"BCQTrainConfig: lr {self.lr}, gamma {self.gamma}, target_update_rate "
+                             f"{self.target_update_rate} out of range")
+        if not self.action_flexibility >= 0:
+            raise ValueError(f"BCQTrainConfig.action_flexibility must be >= 0, got {self.action_flexibility}")
+        precision_dtype(self.precision, "BCQTrainConfig.precision")
+
+    #: config keys of earlier versions and their names now.
+    RENAMED = {"phi": "action_flexibility", "tau": "target_update_rate"}
+
+    @classmethod
+    def from_saved(cls, fields: dict) -> "BCQTrainConfig":
+        """The config stored in a checkpoint or policy file, also one written before the renames."""
+        fields = {cls.RENAMED.get(k, k): v for k, v in fields.items()}
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in fields.items() if k in known})
 
 
 def jackal_reward(speed: torch.Tensor, alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
@@ -174,104 +191,89 @@ def make_e2e_extractor(h: int = 60, w: int = 120, light: bool = False) -> Tensor
     return TensorDictModule(enc, in_keys=["pixels", "speed", "last_action"], out_keys=["features"])
 
 
-class BCQTrainer:
-    """Trains a :class:`~gvfrl.objectives.BCQLoss` on batches from ``sampler``.
+class BCQTrainer(RunLoop):
+    """Trains a :class:`~gvfrl.objectives.BCQLoss` on batches from ``sampler``, on the run loop.
 
     Args:
         config: BCQTrainConfig; sampler: object with ``sample(batch_size) -> TensorDict`` and
         a ``generator`` attribute (checkpointed); state_dim: length of the state vector;
         feature_extractor: E2E-BCQ's shared extractor (None for GVF-BCQ, state key ``psi``);
-        out_dir: checkpoints (``checkpoint.pt``) and CSV logs (``<out_dir>/bcq/scalars``).
+        out_dir: checkpoints (``checkpoint.pt``) and CSV logs (``<out_dir>/bcq/scalars``);
+        device, compile, cudagraphs: as :class:`gvfrl.gvf.GVFTrainer`.
     """
 
+    exp_name = "bcq"
+
     def __init__(self, config: BCQTrainConfig, sampler, state_dim: int, *,
-                 feature_extractor: TensorDictModule | None = None, out_dir=None):
-        self.config = config
+                 feature_extractor: TensorDictModule | None = None, out_dir=None, device="cpu",
+                 compile: bool = False, cudagraphs: bool = False):
+        self._init_loop(config=config, out_dir=out_dir, total=config.total_updates, log_every=config.log_every,
+                        checkpoint_every=config.checkpoint_every, device=device)
         self.sampler = sampler
-        torch.manual_seed(config.seed)
+        seed_everything(config.seed)
         low = torch.tensor(config.action_low, dtype=torch.float32)
         high = torch.tensor(config.action_high, dtype=torch.float32)
         self.nets = make_bcq_networks(state_dim, low, high, hidden=config.hidden,
-                                      latent_dim=config.latent_dim, phi=config.phi)
-        self.feature_extractor = feature_extractor
+                                      latent_dim=config.latent_dim,
+                                      action_flexibility=config.action_flexibility, device=self.device)
+        self.feature_extractor = None if feature_extractor is None else feature_extractor.to(self.device)
         self.state_key = "psi" if feature_extractor is None else "features"
-        self.loss = BCQLoss(self.nets.actor, self.nets.qvalue, self.nets.vae, bounds=(low, high),
-                            feature_extractor=feature_extractor,
+        self.loss = BCQLoss(self.nets.actor, self.nets.qvalue, self.nets.vae,
+                            bounds=(low.to(self.device), high.to(self.device)),
+                            feature_extractor=self.feature_extractor,
                             num_action_samples=config.num_action_samples, lmbda=config.lmbda,
-                            kl_weight=config.kl_weight)
+                            kl_weight=config.kl_weight, autocast_dtype=precision_dtype(config.precision))
         self.loss.set_keys(state=self.state_key)
         self.loss.make_value_estimator(gamma=config.gamma)
-        self.updater = FusedSoftUpdate(self.loss, tau=config.tau)
-        self.optim = make_adam(self.loss.parameters(), config.lr, fused=True)
-        self.step = 0
-        self.out_dir = Path(out_dir) if out_dir is not None else None
-        self.logger = None
-        if self.out_dir is not None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            self.logger = CSVLogger(exp_name="bcq", log_dir=str(self.out_dir))
+        self.updater = FusedSoftUpdate(self.loss, tau=config.target_update_rate)
+        self.optim = make_adam(self.loss.parameters(), config.lr, fused=True, capturable=cudagraphs)
+        self.compiled = bool(compile or cudagraphs)
+        self._learn = compile_step(self._eager_learn if not self.compiled else self._graph_learn,
+                                   compile=compile, cudagraphs=cudagraphs, device=self.device, where="BCQTrainer")
 
-    def train_step(self) -> dict[str, float]:
-        batch = self.sampler.sample(self.config.batch_size)
+    LOSSES = ("loss_vae", "loss_qvalue", "loss_actor")
+
+    def _graph_learn(self, batch):
+        return self._learn_step(batch, None)
+
+    def _eager_learn(self, batch):
+        return self._learn_step(batch, self.check_finite)
+
+    def _learn_step(self, batch, check):
         out = self.loss(batch)
+        if check is not None:
+            for k in self.LOSSES:
+                check(k, out[k])
         total = out["loss_vae"] + out["loss_qvalue"] + out["loss_actor"]
-        for k in ("loss_vae", "loss_qvalue", "loss_actor"):
-            if not torch.isfinite(out[k]):
-                path = self.save_checkpoint(f"nonfinite_step{self.step}.pt") if self.out_dir else None
-                raise NonFiniteLossError(f"BCQTrainer: loss term {k!r} is {out[k].item()} at step "
-                                         f"{self.step}" + (f"; checkpoint saved to {path}" if path else ""))
         self.optim.zero_grad(set_to_none=True)
         total.backward()
         self.optim.step()
         self.updater.step()
-        self.step += 1
-        rec = {k: out[k].detach().item() for k in ("loss_vae", "loss_qvalue", "loss_actor", "pred_value")}
-        if self.logger is not None and self.step % self.config.log_every == 0:
-            for k, v in rec.items():
-                self.logger.log_scalar(k, v, self.step)
-        return rec
+        return {k: out[k].detach() for k in (*self.LOSSES, "pred_value")}
 
-    def train(self, n_updates: int | None = None, progress: bool = False) -> list[dict]:
-        cfg = self.config
-        end = cfg.total_updates if n_updates is None else self.step + n_updates
-        hist = []
-        bar = tqdm(total=end, initial=self.step, desc="bcq", disable=not progress)
-        while self.step < end:
-            hist.append(self.train_step())
-            bar.update(1)
-            if self.out_dir is not None and cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
-                self.save_checkpoint()
-        bar.close()
+    def update(self) -> dict[str, torch.Tensor]:
+        batch = self.sampler.sample(self.config.batch_size)
+        if self.device.type != "cpu":
+            batch = batch.to(self.device, non_blocking=True)
+        metrics = self._learn(batch)
+        if self.compiled:
+            for k in self.LOSSES:
+                self.check_finite(k, metrics[k])
+        return metrics
+
+    def on_train_end(self, records):
         if self.out_dir is not None:
             self.save_checkpoint()
-        return hist
+        return records
 
-    def state_dict(self) -> dict:
-        return {"config": dataclasses.asdict(self.config), "step": self.step,
-                "loss": self.loss.state_dict(), "optim": self.optim.state_dict(),
-                "sampler_rng": self.sampler.generator.get_state(), "rng": rng_state()}
+    def learner_state(self) -> dict:
+        return {"loss": self.loss.state_dict(), "optim": self.optim.state_dict(),
+                "sampler_rng": self.sampler.generator.get_state()}
 
-    def load_state_dict(self, state: dict) -> None:
-        self.step = int(state["step"])
+    def load_learner_state(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
         self.sampler.generator.set_state(state["sampler_rng"])
-        set_rng_state(state["rng"])
-
-    def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
-        flush_csv_logger(self.logger)
-        return save_atomic(self.state_dict(), self.out_dir / name)
-
-    def resume(self) -> bool:
-        path = self.out_dir / "checkpoint.pt" if self.out_dir else None
-        if path is None or not path.exists():
-            return False
-        self.load_state_dict(torch.load(path, weights_only=False))
-        if self.logger is not None:  # rows a killed run logged after its last checkpoint
-            for fd in getattr(self.logger.experiment, "files", {}).values():
-                fd.close()
-            self.logger.experiment.files = {}
-            truncate_csv_logs(self.out_dir / "bcq" / "scalars", self.step)
-        return True
 
     def policy(self, num_samples: int | None = None) -> BCQPolicy:
         """The deployable BCQ policy (reads ``psi`` or, for E2E, the raw observation)."""
@@ -300,8 +302,8 @@ def load_policy(path, num_samples: int | None = None):
     """Rebuild a policy saved by :func:`save_policy` as a TensorDict module reading
     ``pixels``, ``speed``, ``last_action`` and writing ``action`` ([steer rad, speed m/s])."""
     from ..modules.networks import make_gvf_predictor
-    st = torch.load(path, weights_only=False)
-    cfg = BCQTrainConfig(**st["bcq_config"])
+    st = torch.load(path, map_location="cpu", weights_only=False)
+    cfg = BCQTrainConfig.from_saved(st["bcq_config"])
     spec = st["spec"]
     low = torch.tensor(cfg.action_low, dtype=torch.float32)
     high = torch.tensor(cfg.action_high, dtype=torch.float32)
@@ -317,7 +319,7 @@ def load_policy(path, num_samples: int | None = None):
     else:
         raise ValueError(f"{path}: unknown policy kind {st['kind']!r}")
     nets = make_bcq_networks(state_dim, low, high, hidden=cfg.hidden, latent_dim=cfg.latent_dim,
-                             phi=cfg.phi)
+                             action_flexibility=cfg.action_flexibility)
     nets.actor.load_state_dict(st["actor"])
     nets.qvalue.load_state_dict(st["qvalue"])
     nets.vae.load_state_dict(st["vae"])

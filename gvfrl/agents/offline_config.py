@@ -2,7 +2,8 @@
 
 The sections are built from :class:`gvfrl.gvf.trainer.GVFTrainConfig` and
 :class:`gvfrl.agents.offline.BCQTrainConfig` (:func:`section_schema`: the same fields and
-defaults, lists where those use sequences, without ``seed``, which is the run's), so a wrong
+defaults, lists where those use sequences, without ``seed``, which is the run's, and without
+``image_hw``, which the train app reads from the dataset), so a wrong
 key or type fails at start-up with its name; the trainers' own ``__post_init__`` checks the
 values.
 """
@@ -21,11 +22,14 @@ __all__ = ["GVFSection", "BCQSection", "GVFAlgoConfig", "BCQAlgoConfig", "regist
            "gvf_train_config", "bcq_train_config"]
 
 
-def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = ("seed",)) -> type:
+def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = ("seed",),
+                   renamed: dict | None = None) -> type:
     """A Hydra schema with the fields and defaults of ``trainer_config`` (minus ``exclude``).
 
     Sequence-typed fields become lists (OmegaConf stores lists); every other field keeps its
-    declared type. Built from the trainer's dataclass, so the two cannot drift apart.
+    declared type. Built from the trainer's dataclass, so the two cannot drift apart. Each
+    key of ``renamed`` (an earlier name) is an unset placeholder, so that setting it reaches
+    the config builder, whose error names the new key (instead of Hydra's "not in schema").
     """
     hints = typing.get_type_hints(trainer_config)
     fields = []
@@ -39,14 +43,19 @@ def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = (
             fields.append((f.name, list, field(default_factory=lambda d=tuple(default): list(d))))
         else:
             fields.append((f.name, declared, field(default=default)))
+    for old in renamed or {}:
+        fields.append((old, typing.Optional[typing.Any], field(default=None)))
     schema = dataclasses.make_dataclass(name, fields)
     schema.__module__ = __name__
     schema.__doc__ = f"The ``{trainer_config.__name__}`` fields as a Hydra section (see the module doc)."
     return schema
 
 
-GVFSection = section_schema("GVFSection", GVFTrainConfig)
-BCQSection = section_schema("BCQSection", BCQTrainConfig)
+#: keys of earlier versions of ``algo.gvf`` and their names now.
+GVF_RENAMED = {"cumulant_names": "cumulants"}
+
+GVFSection = section_schema("GVFSection", GVFTrainConfig, exclude=("seed", "image_hw"), renamed=GVF_RENAMED)
+BCQSection = section_schema("BCQSection", BCQTrainConfig, renamed=BCQTrainConfig.RENAMED)
 
 
 @dataclass
@@ -78,17 +87,27 @@ def _plain(section) -> dict:
     return OmegaConf.to_container(section, resolve=True) if not isinstance(section, dict) else section
 
 
+def _refuse_renamed(fields: dict, renamed: dict, where: str) -> dict:
+    """Drops the unset placeholders of renamed keys; a set one is an error naming the new key."""
+    for old, new in renamed.items():
+        if fields.pop(old, None) is not None:
+            raise ValueError(f"{where}.{old} was renamed: use {where}.{new}")
+    return fields
+
+
 def gvf_train_config(section, seed: int):
     """GVFTrainConfig of the ``algo.gvf`` section; a bad value is reported under that path."""
+    fields = _refuse_renamed(_plain(section), GVF_RENAMED, "algo.gvf")
     try:
-        return GVFTrainConfig(**_plain(section), seed=seed)
+        return GVFTrainConfig(**fields, seed=seed)
     except ValueError as err:
         raise ValueError(f"algo.gvf: {err}") from None
 
 
 def bcq_train_config(section, seed: int):
     """BCQTrainConfig of the ``algo.bcq`` section; a bad value is reported under that path."""
+    fields = _refuse_renamed(_plain(section), BCQTrainConfig.RENAMED, "algo.bcq")
     try:
-        return BCQTrainConfig(**_plain(section), seed=seed)
+        return BCQTrainConfig(**fields, seed=seed)
     except ValueError as err:
         raise ValueError(f"algo.bcq: {err}") from None

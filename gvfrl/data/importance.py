@@ -118,11 +118,18 @@ class ImportanceRatio(Transform):
 
     @torch.no_grad()
     def compute_rho(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """rho for a batch of transitions (shape ``tensordict.shape``), float32."""
-        action = tensordict.get(self.action_key, None)
-        if action is None:
+        """rho for a batch of transitions (shape ``tensordict.shape``), float32.
+
+        Computed on the discriminator's device and returned on the data's device.
+        """
+        if tensordict.get(self.action_key, None) is None:
             raise KeyError(f"ImportanceRatio: key {self.action_key!r} missing from the data written to the buffer")
         disc = self._discriminator
+        data_device = tensordict.get(self.action_key).device
+        param = next(disc.parameters(), None)
+        if param is not None and param.device != data_device:
+            return self.compute_rho(tensordict.to(param.device, non_blocking=True)).to(data_device)
+        action = tensordict.get(self.action_key)
         was_training = disc.training
         disc.eval()
         try:

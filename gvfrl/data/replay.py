@@ -101,21 +101,27 @@ class _ReplayBase:
 
     @property
     def rho_bar(self) -> float:
-        """Mean stored rho over the buffer's current content (Algorithm 1, line 11)."""
+        """Mean stored rho over the buffer's current content (Algorithm 1, line 11).
+
+        Read from the sampler's sum tree (the total it draws with), so it is the value the
+        rho-proportional batches carry as ``rho_bar``.
+        """
         n = len(self.buffer)
         if n == 0:
             raise RuntimeError(f"{type(self).__name__}.rho_bar: the buffer is empty")
-        return float(self.buffer.storage[:n].get(self.rho_key).to(torch.float64).mean())
+        return _rho_total(self.buffer, n, self.rho_key) / n
 
-    def _sample_index(self, batch_size: int, mode: str) -> torch.Tensor:
+    def _sample_index(self, batch_size: int, mode: str) -> tuple[torch.Tensor, float | None]:
+        """Storage slots of a batch and, for ``mode="rho"``, the mean stored rho (rho_bar)."""
         if mode not in _SAMPLE_MODES:
             raise ValueError(f"sample mode must be one of {_SAMPLE_MODES}, got {mode!r}")
         n = len(self.buffer)
         if n == 0:
             raise RuntimeError(f"{type(self).__name__}.sample: the buffer is empty")
         if mode == "uniform":
-            return torch.randint(n, (batch_size,), generator=self.generator)
-        return _draw_proportional(self.buffer, n, batch_size, self.generator)
+            return torch.randint(n, (batch_size,), generator=self.generator), None
+        index, total = _draw_proportional(self.buffer, n, batch_size, self.generator, self.rho_key)
+        return index, total / n
 
     def state_dict(self) -> dict:
         """Buffer content (storage, sum tree, FIFO cursor) and the sampling RNG state."""
@@ -284,10 +290,12 @@ class OfflineReplay(_ReplayBase):
     def sample(self, batch_size: int, mode: str = "rho", *, with_next: bool = True) -> TensorDict:
         """Draws a batch: ``mode="rho"`` with probability rho_i / sum_j rho_j, or uniformly.
 
-        The batch carries the gathered transitions plus ``rho`` and the storage slot
-        ``index``.
+        The batch carries the gathered transitions plus ``rho``, the storage slot ``index``
+        and, for ``mode="rho"``, ``rho_bar`` (the buffer's mean rho, from the sampler's total;
+        :class:`~gvfrl.objectives.GVFLoss` reads it from there).
         """
-        index = self._sample_index(batch_size, mode).numpy()
+        index, rho_bar = self._sample_index(batch_size, mode)
+        index = index.numpy()
         # LazyTensorStorage keeps its content in a TensorDict; indexing its two columns
         # (as numpy views) directly skips building a TensorDict per batch.
         columns = getattr(self.buffer.storage, "_storage", None)
@@ -303,7 +311,10 @@ class OfflineReplay(_ReplayBase):
             order = np.argsort(vindex & 1, kind="stable")
             index, vindex, rho = index[order], vindex[order], rho[order]
         t = torch.from_numpy
-        return self._gather(t(vindex), with_next, {self.rho_key: t(rho), "index": t(index)})
+        extra = {self.rho_key: t(rho), "index": t(index)}
+        if rho_bar is not None:  # the buffer's mean rho travels with a rho-drawn batch
+            extra["rho_bar"] = torch.full((len(index),), rho_bar, dtype=torch.float32)
+        return self._gather(t(vindex), with_next, extra)
 
     def stored(self) -> TensorDict:
         """The current content (``vindex``, ``rho``) in storage order (a view)."""
@@ -354,9 +365,17 @@ def _mirror_rows_(pixels: np.ndarray, mask: np.ndarray) -> None:
         pixels[idx] = sub
 
 
+def _rho_total(buffer: TensorDictReplayBuffer, n: int, rho_key: str) -> float:
+    """Sum of the stored rho of slots [0, n): the sampler's sum tree (alpha = 1), else storage."""
+    tree = getattr(buffer.sampler, "_sum_tree", None)
+    if tree is not None and getattr(buffer.sampler, "device", torch.device("cpu")).type == "cpu":
+        return float(tree.query(0, n))
+    return float(buffer.storage[:n].get(rho_key).to(torch.float64).sum())
+
+
 def _draw_proportional(buffer: TensorDictReplayBuffer, n: int, batch_size: int,
-                       generator: torch.Generator) -> torch.Tensor:
-    """Storage slots drawn with probability priority / sum of priorities.
+                       generator: torch.Generator, rho_key: str = "rho") -> tuple[torch.Tensor, float]:
+    """Storage slots drawn with probability priority / sum of priorities, and that sum.
 
     The same draw as ``PrioritizedSampler.sample`` with alpha = 1 (the same random numbers,
     hence the same slots: tested), without the importance weights it also computes (beta = 0
@@ -367,21 +386,21 @@ def _draw_proportional(buffer: TensorDictReplayBuffer, n: int, batch_size: int,
     tree = getattr(sampler, "_sum_tree", None)
     if (tree is None or not hasattr(sampler, "_min_tree")
             or getattr(sampler, "device", torch.device("cpu")).type != "cpu"):
-        return sampler.sample(buffer.storage, batch_size)[0]
+        return sampler.sample(buffer.storage, batch_size)[0], _rho_total(buffer, n, rho_key)
     p_sum = tree.query(0, n)
     if p_sum <= 0:
         raise RuntimeError("rho-proportional sampling: every stored rho is 0")
     mass = torch.rand(batch_size, generator=generator).numpy() * p_sum
     index = torch.from_numpy(np.minimum(tree.scan_lower_bound(mass), n - 1))
     if sampler._min_tree.query(0, n) > 0:  # no rho = 0 stored: every slot drawn is valid
-        return index
+        return index, float(p_sum)
     zero = torch.as_tensor(tree[index]) == 0
     while zero.any():  # a draw on a slot boundary next to a rho = 0: step left, as torchrl
         index = torch.where(zero, index - 1, index)
         if (index < 0).any():
             raise RuntimeError("rho-proportional sampling: no slot with rho > 0 found")
         zero = torch.as_tensor(tree[index]) == 0
-    return index
+    return index, float(p_sum)
 
 
 def _write_rho(buffer: TensorDictReplayBuffer, index: torch.Tensor, rho: torch.Tensor, rho_key: str) -> None:
@@ -418,12 +437,14 @@ class TransitionReplay(_ReplayBase):
         return self.buffer.extend(transitions)
 
     def sample(self, batch_size: int, mode: str = "rho", *, with_next: bool = True) -> TensorDict:
-        """Draws a batch with probability proportional to rho, or uniformly."""
-        index = self._sample_index(batch_size, mode)
+        """Draws a batch with probability proportional to rho (carrying ``rho_bar``), or uniformly."""
+        index, rho_bar = self._sample_index(batch_size, mode)
         out = self.buffer.storage[index]
         if not with_next:
             out = out.exclude("next")
         out.set("index", index)
+        if rho_bar is not None:
+            out.set("rho_bar", torch.full((len(index),), rho_bar, dtype=torch.float32))
         return out
 
     @torch.no_grad()

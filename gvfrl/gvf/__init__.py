@@ -2,10 +2,13 @@
 
 from .feeders import OfflineFeeder, OnlineFeeder
 from .policies import FixedAction, Gaussian, LastActionGaussian, UniformBox, UniformPolicy
+from .learner import GVFLearner, GVFLearnerConfig
 from .trainer import GVFTrainConfig, GVFTrainer, NonFiniteLossError
 
 __all__ = [
     "FixedAction",
+    "GVFLearner",
+    "GVFLearnerConfig",
     "GVFTrainConfig",
     "GVFTrainer",
     "Gaussian",
