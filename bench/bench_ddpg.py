@@ -81,7 +81,7 @@ def build(agent_name, fast, args, precision="fp32"):
     torch.manual_seed(0)
     agent = OnlineDDPGAgent(cfg, 100.0)
     if not fast:  # the sota script's target updater (ours: FusedSoftUpdate)
-        agent.target_updater = SoftUpdate(agent.ddpg_loss, tau=cfg.target_tau)
+        agent.target_updater = SoftUpdate(agent.ddpg_loss, tau=cfg.target_update_rate)
     replay = TransitionReplay(1024, importance=agent.importance(), generator=torch.Generator().manual_seed(0))
     data = fake_transitions(512, lowdim=agent_name == "ddpg_lowdim")
     if not agent.is_gvf:

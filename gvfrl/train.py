@@ -169,7 +169,7 @@ def run(cfg) -> dict:
     else:
         if importlib.util.find_spec("gvfrl.agents.ddpg") is None:
             raise ValueError(f"algo.name {name!r}: unknown (offline: {OFFLINE})")
-        from .agents.ddpg import train as train_ddpg
+        from .agents.ddpg_trainer import train as train_ddpg
         summary = train_ddpg(cfg)
     summary = dict(summary or {})
     summary["wall_seconds"] = time.time() - t0

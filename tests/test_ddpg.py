@@ -31,7 +31,7 @@ B = 8
 def tiny_algo(agent="gvf_ddpg", **kw):
     base = dict(agent=agent, name=agent, total_frames=40, warmup=12, capacity=64, batch_size=B, light=True,
                 hidden=[16, 16], eval_every=0, eval_max_steps=6, eval_roads=["dirt-4"], log_every=4,
-                checkpoint_every=0, target_tau=0.05, lr_actor=1e-3)
+                checkpoint_every=0, target_update_rate=0.05, lr_actor=1e-3)
     base.update(kw)
     return OmegaConf.structured(DDPGAlgoConfig(**base))
 
@@ -92,7 +92,7 @@ def test_update_moves_targets_by_soft_update_and_predictor_only_by_gvf_loss():
     agent = OnlineDDPGAgent(tiny_algo("gvf_ddpg"), 100.0)
     replay = TransitionReplay(64, importance=agent.importance(), generator=torch.Generator().manual_seed(0))
     replay.extend(fake_transitions(32, agent))
-    loss, tau = agent.ddpg_loss, agent.cfg.target_tau
+    loss, tau = agent.ddpg_loss, agent.cfg.target_update_rate
     # targets start as copies of the online networks
     for online, target in ((loss.actor_network_params, loss.target_actor_network_params),
                            (loss.value_network_params, loss.target_value_network_params)):
@@ -244,7 +244,7 @@ def test_every_algo_file_and_launcher_composes():
             assert cfg.algo.name == name and cfg.env.world == "torcs"
             assert list(cfg.algo.gammas) == expected_gammas.get(name, [0.0, 0.5, 0.9, 0.95, 0.97])
             check_algo_config(cfg.algo)
-            assert cfg.algo.lr_actor == 1e-6 and cfg.algo.target_tau == 0.001 and cfg.algo.warmup == 10_000
+            assert cfg.algo.lr_actor == 1e-6 and cfg.algo.target_update_rate == 0.001 and cfg.algo.warmup == 10_000
         with pytest.raises(Exception, match="agnt"):
             compose("train", overrides=["algo=gvf_ddpg", "env=torcs", "algo.agnt=1"])
         slurm = compose("train", overrides=["algo=gvf_ddpg", "env=torcs", "hydra/launcher=slurm"],

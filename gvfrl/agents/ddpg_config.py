@@ -10,8 +10,9 @@ Sources: [paper] = appendix section B (TORCS) and Algorithm 1, [choice] = ours (
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional
 
+from ..gvf.learner import GVFLearnerConfig
 from ..objectives.precision import PRECISIONS
 
 __all__ = ["DDPGAlgoConfig", "AGENTS", "PSI_MODES", "register_configs", "check_algo_config"]
@@ -23,8 +24,13 @@ PSI_MODES = ("recompute", "stored")
 
 
 @dataclass
-class DDPGAlgoConfig:
-    """Hyperparameters of :func:`gvfrl.agents.ddpg.train`.
+class DDPGAlgoConfig(GVFLearnerConfig):
+    """Hyperparameters of :func:`gvfrl.agents.ddpg_trainer.train`.
+
+    The GVF learner's fields (:class:`gvfrl.gvf.learner.GVFLearnerConfig`: gammas, cumulants,
+    correction, scale_cumulant, tau_std, eta_low/high, g_min, rho_range, lr_gvf, lr_behavior,
+    light, channels_last, fused_adam, fuse_next, precision) are the same names as the offline
+    ``algo.gvf`` section's, with the TORCS defaults below.
 
     Attributes:
         name: run label used in logs and plots (e.g. "gvf_ddpg", "gvf_ddpg_myopic").
@@ -55,7 +61,8 @@ class DDPGAlgoConfig:
         gamma: DDPG discount [choice: 0.99, not printed].
         lr_actor, lr_critic, lr_gvf, lr_behavior: Adam learning rates [paper: 1e-6, 1e-4,
             1e-4, 1e-4].
-        target_tau: soft-update rate of the actor and critic targets [paper: 0.001].
+        target_update_rate: soft-update rate of the actor and critic targets [paper: 0.001,
+            the paper's "tau"; renamed from ``target_tau``, which now names its new name].
         hidden: actor/critic fully connected sizes [choice: 256-256; Figs. 20-22 not printed].
         ou_theta, ou_sigma, ou_dt: Ornstein-Uhlenbeck exploration [paper: 1.0, 0.1, 0.01].
         light: light conv channels (8, 16, 16, 32) instead of paper-sized [choice, CPU].
@@ -100,7 +107,7 @@ class DDPGAlgoConfig:
     lr_critic: float = 1e-4
     lr_gvf: float = 1e-4
     lr_behavior: float = 1e-4
-    target_tau: float = 0.001
+    target_update_rate: float = 0.001
     hidden: list = field(default_factory=lambda: [256, 256])
     ou_theta: float = 1.0
     ou_sigma: float = 0.1
@@ -117,6 +124,7 @@ class DDPGAlgoConfig:
     checkpoint_every: int = 10_000
     checkpoint_replay: bool = True
     torch_threads: int = 1
+    target_tau: Optional[Any] = None  # renamed: target_update_rate (set: a named error)
 
 
 def check_algo_config(cfg) -> None:
@@ -124,6 +132,8 @@ def check_algo_config(cfg) -> None:
     def bad(name, why):
         raise ValueError(f"algo.{name} = {getattr(cfg, name)!r}: {why}")
 
+    if getattr(cfg, "target_tau", None) is not None:
+        raise ValueError("algo.target_tau was renamed: use algo.target_update_rate")
     if cfg.agent not in AGENTS:
         bad("agent", f"must be one of {AGENTS}")
     if cfg.psi_mode not in PSI_MODES:
@@ -147,8 +157,10 @@ def check_algo_config(cfg) -> None:
     for name in ("lr_actor", "lr_critic", "lr_gvf", "lr_behavior", "ou_dt"):
         if float(getattr(cfg, name)) <= 0:
             bad(name, "must be > 0")
-    if not 0.0 < cfg.target_tau <= 1.0:
-        bad("target_tau", "must lie in (0, 1]")
+    if not 0.0 < cfg.target_update_rate <= 1.0:
+        bad("target_update_rate", "must lie in (0, 1]")
+    if cfg.correction not in ("resampling", "weighting", "none"):
+        bad("correction", "must be resampling, weighting or none")
     if not 0.0 <= cfg.gamma < 1.0:
         bad("gamma", "must lie in [0, 1)")
     if cfg.ou_theta < 0 or cfg.ou_sigma < 0:
