@@ -228,6 +228,9 @@ class BCQTrainer(RunLoop):
         self.updater = FusedSoftUpdate(self.loss, tau=config.target_update_rate)
         self.optim = make_adam(self.loss.parameters(), config.lr, fused=True, capturable=cudagraphs)
         self.compiled = bool(compile or cudagraphs)
+        if self.compiled:  # build the loss's cached target/detached copies eagerly, outside the graph
+            for name in ("_cached_target_actor", "_cached_target_qvalue", "_cached_detached_qvalue"):
+                getattr(self.loss, name, None)
         self._learn = compile_step(self._eager_learn if not self.compiled else self._graph_learn,
                                    compile=compile, cudagraphs=cudagraphs, device=self.device, where="BCQTrainer")
 

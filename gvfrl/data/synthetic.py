@@ -67,3 +67,19 @@ def make_synthetic_dataset(
     if path is not None:
         td = td.memmap(os.fspath(path))
     return td
+
+
+def write_synthetic_dataset_folder(folder: str | os.PathLike, n_rows: int, height: int = 60, width: int = 120,
+                                   *, n_bags: int = 3, seed: int = 0):
+    """A dataset folder that :func:`gvfrl.data.dataset.open_dataset` (and so the train app)
+    accepts: ``meta.json`` marked complete and the rows of :func:`make_synthetic_dataset` in
+    ``data/``. For tests and benchmarks of the training apps; returns the folder."""
+    import json
+    from pathlib import Path
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    make_synthetic_dataset(n_rows, height, width, n_bags=n_bags, seed=seed, path=folder / "data")
+    meta = {"format": "gvfrl-dataset", "complete": True, "n_rows": n_rows, "synthetic": True,
+            "image": {"channels": 1, "height": height, "width": width}}
+    (folder / "meta.json").write_text(json.dumps(meta))
+    return folder

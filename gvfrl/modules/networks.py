@@ -81,10 +81,10 @@ def mlp_no_grad(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     ``nn.Linear``, ``nn.ReLU`` and any other module (run as is). Without oneDNN (or with
     ``torch.backends.mkldnn.enabled`` off), on other devices, with gradients enabled, under
     float16 autocast, or under bfloat16 autocast on a CPU without native bfloat16 support, it
-    is ``layers(x)``.
+    is ``layers(x)``; so is it under ``torch.compile`` (which fuses the pair itself).
     """
     if (torch.is_grad_enabled() or x.device.type != "cpu" or not _FUSED_LINEAR_RELU
-            or not torch.backends.mkldnn.enabled):
+            or not torch.backends.mkldnn.enabled or torch.compiler.is_compiling()):
         return layers(x)
     dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else None
     if dtype is not None and (dtype != torch.bfloat16 or not _FUSED_BF16):
