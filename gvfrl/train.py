@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
@@ -29,6 +29,14 @@ from .config import register_configs as _register_env_configs
 __all__ = ["TrainConfig", "run", "main"]
 
 OFFLINE = ("gvf", "gvf_bcq", "e2e_bcq")
+
+
+@dataclass
+class ReplayOptions:
+    """``replay.*``: where the offline replay keeps the dataset (gvfrl.data.make_offline_replay)."""
+
+    storage: str = "auto"  # auto: device when it is CUDA and the images fit in max_fraction of its free memory
+    max_fraction: float = 0.8
 
 
 @dataclass
@@ -47,6 +55,8 @@ class TrainConfig:
     # torch.compile of the update step; CUDA graphs around it (CUDA only) - sota's flags
     compile: bool = False
     cudagraphs: bool = False
+    # the offline replay's storage: auto | device (dataset resident on `device`) | host (memmap)
+    replay: ReplayOptions = field(default_factory=lambda: ReplayOptions())
     # glibc keeps freed memory for reuse (gvfrl.malloc): +14% (paper-sized GVF) to +24%
     # (GVF-DDPG) updates/s, but -5 to -10% with the light networks; on at the paper's scale
     keep_freed_memory: bool = False
@@ -102,7 +112,8 @@ def train_gvf(cfg, ds, out: Path):
     # the image size is the dataset's, derived here once and saved with the predictor
     gcfg = dataclasses.replace(gcfg, image_hw=tuple(int(v) for v in ds.get("pixels").shape[-2:]))
     gdir = out / "gvf"
-    trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir, **_runtime(cfg))
+    trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir, replay_storage=cfg.replay.storage,
+                                 replay_max_fraction=cfg.replay.max_fraction, **_runtime(cfg))
     _prepare(trainer, cfg, gdir, "GVF")
     if not (_done(gdir) and trainer.step >= gcfg.total_updates):
         t0 = time.time()

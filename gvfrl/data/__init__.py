@@ -3,9 +3,11 @@
 from .flip import flip_, flip_tensors_
 from .importance import ImportanceRatio, buffer_rho_bar
 from .replay import DATASET_FIELDS, OfflineReplay, TransitionReplay, check_dataset
+from .device_replay import DeviceOfflineReplay, make_offline_replay
 
 __all__ = [
     "DATASET_FIELDS",
+    "DeviceOfflineReplay",
     "ImportanceRatio",
     "OfflineReplay",
     "TransitionReplay",
@@ -13,4 +15,5 @@ __all__ = [
     "check_dataset",
     "flip_",
     "flip_tensors_",
+    "make_offline_replay",
 ]

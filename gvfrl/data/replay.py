@@ -129,6 +129,9 @@ class _ReplayBase:
 
     def load_state_dict(self, state: dict) -> None:
         """Restores :meth:`state_dict`."""
+        if "buffer" not in state:
+            raise ValueError(f"{type(self).__name__}: the checkpoint holds a device-resident replay "
+                             "(replay.storage=device); resume with the storage it was written with")
         self.buffer.load_state_dict(state["buffer"])
         self.generator.set_state(state["generator"])
         self.buffer.set_rng(self.generator)

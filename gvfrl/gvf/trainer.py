@@ -32,7 +32,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 
 from ..data.importance import ImportanceRatio
-from ..data.replay import OfflineReplay
+from ..data.device_replay import make_offline_replay
 from ..modules.networks import make_behavior_discriminator, make_gvf_predictor
 from ..objectives.precision import precision_dtype
 from ..training import NonFiniteLossError, RunLoop, compile_step, make_adam, seed_everything
@@ -176,10 +176,16 @@ class GVFTrainer(RunLoop):
         device="cpu",
         compile: bool = False,
         cudagraphs: bool = False,
+        replay_storage: str = "host",
+        replay_max_fraction: float = 0.8,
     ) -> "GVFTrainer":
         """Builds the offline trainer (Algorithm 2) on a processed dataset.
 
         Seeds python, numpy and torch with ``config.seed`` before creating the networks.
+        ``replay_storage``: ``host`` (the memory-mapped dataset, batches gathered on the host
+        and copied to ``device``), ``device`` (:class:`~gvfrl.data.DeviceOfflineReplay`: the
+        dataset and the draw resident on ``device``) or ``auto`` (device when it is CUDA and
+        the images fit in ``replay_max_fraction`` of its free memory).
         """
         seed_everything(config.seed)
         h, w = (int(v) for v in config.image_hw)
@@ -196,9 +202,13 @@ class GVFTrainer(RunLoop):
             g_min=config.g_min,
             rho_range=config.rho_range,
         )
-        replay = OfflineReplay(
+        from ..training import resolve_device
+        replay = make_offline_replay(
             dataset,
             config.capacity,
+            storage=replay_storage,
+            device=resolve_device(device),
+            max_fraction=replay_max_fraction,
             importance=importance,
             cumulant_keys=config.cumulants,
             flip=config.flip,
@@ -233,7 +243,10 @@ class GVFTrainer(RunLoop):
         return self.learner.update(gvf_batch, behavior_batch)
 
     def _to_device(self, batch: TensorDictBase) -> TensorDictBase:
-        return batch if self.device.type == "cpu" else batch.to(self.device, non_blocking=True)
+        """A host-gathered batch copied to the learner's device (pinned, non-blocking on CUDA)."""
+        if self.device.type == "cpu" or getattr(self.replay, "device", None) == self.device:
+            return batch
+        return batch.pin_memory().to(self.device, non_blocking=True)
 
     def update(self) -> dict[str, torch.Tensor]:
         """Feeds the buffer, then one GVF and one discriminator update (the learner's)."""
