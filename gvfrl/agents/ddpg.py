@@ -66,6 +66,8 @@ class OnlineDDPGAgent(torch.nn.Module):
     Args:
         cfg: a :class:`DDPGAlgoConfig` (or an OmegaConf node of it).
         max_speed_kmh: the env's top speed (speed normalization, psi's last entry).
+        device: where the networks, losses and optimizers live (the replay's batches must be
+            there too).
 
     Attributes:
         predictor, discriminator: GVF modules (GVF-DDPG only, else None).
@@ -80,9 +82,10 @@ class OnlineDDPGAgent(torch.nn.Module):
             ``target_update_rate``.
     """
 
-    def __init__(self, cfg, max_speed_kmh: float) -> None:
+    def __init__(self, cfg, max_speed_kmh: float, device="cpu") -> None:
         super().__init__()
         check_algo_config(cfg)
+        self.device = torch.device(device)
         self.cfg = cfg
         self.agent = cfg.agent
         self.is_gvf = cfg.agent == "gvf_ddpg"
@@ -95,6 +98,7 @@ class OnlineDDPGAgent(torch.nn.Module):
         if self.is_gvf:
             self.predictor, self.discriminator = make_gvf_modules(
                 h, w, self.n_phi, speed_scale=self.speed_scale, light=cfg.light, channels_last=cfg.channels_last)
+            self.predictor, self.discriminator = self.predictor.to(self.device), self.discriminator.to(self.device)
             self.psi_module = PsiModule(self.predictor, self.speed_scale)
             self.gvf = GVFLearner(cfg, self.predictor, self.discriminator)
             self.proposal, self.target_policy = self.gvf.proposal, self.gvf.target_policy
@@ -103,6 +107,7 @@ class OnlineDDPGAgent(torch.nn.Module):
         self.actor, self.critic = make_actor_critic(
             cfg.agent, n_psi=self.n_phi + 3, height=h, width=w, hidden=list(cfg.hidden), light=cfg.light,
             channels_last=cfg.channels_last, speed_scale=self.speed_scale, autocast_dtype=low_precision)
+        self.actor, self.critic = self.actor.to(self.device), self.critic.to(self.device)
         self.ddpg_loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True)
         self.ddpg_loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = FusedSoftUpdate(self.ddpg_loss, tau=cfg.target_update_rate)
@@ -113,7 +118,7 @@ class OnlineDDPGAgent(torch.nn.Module):
     def deterministic_policy(self):
         """The actor (after psi for GVF-DDPG), accepting unbatched or batched observations."""
         inner = TensorDictSequential(self.psi_module, self.actor) if self.is_gvf else self.actor
-        return UnbatchedPolicy(inner)
+        return UnbatchedPolicy(inner, device=self.device)
 
     def exploration_policy(self, action_spec):
         """The deterministic policy followed by the OU noise (clipped to the action box)."""

@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
 from ..data.replay import TransitionReplay
-from ..training import RunLoop, resolve_device, seed_everything
+from ..training import RunLoop, seed_everything
 from .ddpg import NEXT_KEYS, ROOT_KEYS, OnlineDDPGAgent
 from .ddpg_config import check_algo_config
 from .online import EVAL_METRICS, evaluate, make_online_env, unwrapped_envs
@@ -61,8 +61,9 @@ class OnlineDDPGTrainer(RunLoop):
         env_cfg: the ``env`` config (:class:`gvfrl.config.TorcsEnvConfig`).
         seed: run seed (networks, env, exploration, replay sampling).
         out_dir: where CSVs, traces and checkpoints go.
-        device: ``cpu`` only for now: the online learners keep the envs, the replay and the
-            updates in one process on the CPU (a CUDA device is refused with a named error).
+        device: ``auto | cpu | cuda | cuda:N``: the policy forward, the replay and the
+            updates; the environments always step on the CPU (``BatchedGymEnv``) and the
+            collector moves observations to the policy's device and stores there.
     """
 
     exp_name = "ddpg"
@@ -72,21 +73,18 @@ class OnlineDDPGTrainer(RunLoop):
 
     def __init__(self, algo, env_cfg, seed: int, out_dir: str | os.PathLike, device="cpu") -> None:
         check_algo_config(algo)
-        if resolve_device(device).type != "cpu":
-            raise ValueError(f"device={device!r}: the online DDPG learners run on the CPU in this version "
-                             "(use device=cpu); the offline learners take CUDA")
         self._init_loop(config=algo, out_dir=out_dir, total=algo.total_frames, log_every=algo.log_every,
-                        checkpoint_every=algo.checkpoint_every, device="cpu")
+                        checkpoint_every=algo.checkpoint_every, device=device)
         self.cfg, self.env_cfg, self.seed = algo, env_cfg, int(seed)
         if algo.torch_threads:
             torch.set_num_threads(int(algo.torch_threads))
         seed_everything(self.seed)
         self.low_dim = algo.agent == "ddpg_lowdim"
-        self.agent = OnlineDDPGAgent(algo, env_cfg.max_speed_kmh)
+        self.agent = OnlineDDPGAgent(algo, env_cfg.max_speed_kmh, device=self.device)
         self.env = make_online_env(env_cfg, cumulants=list(algo.cumulants), low_dim=self.low_dim, seed=self.seed,
                                    num_envs=algo.num_envs)
         self.replay = TransitionReplay(algo.capacity, importance=self.agent.importance(),
-                                       generator=torch.Generator().manual_seed(self.seed))
+                                       generator=torch.Generator().manual_seed(self.seed), device=self.device)
         self.store_psi = _StorePsi(self.agent) if (self.agent.is_gvf and algo.psi_mode == "stored") else None
         self.updates = 0
         self.eval_roads = list(algo.eval_roads) if algo.eval_roads else list(env_cfg.test_roads)
@@ -108,8 +106,11 @@ class OnlineDDPGTrainer(RunLoop):
 
     def _make_collector(self, total_frames: int) -> Collector:
         self._batches = None
+        on_device = {} if self.device.type == "cpu" else {
+            "env_device": "cpu", "policy_device": self.device, "storing_device": self.device}
         return Collector(self.env, self.policy, frames_per_batch=self.cfg.frames_per_batch,
-                         total_frames=max(int(total_frames), self.cfg.frames_per_batch), trust_policy=True)
+                         total_frames=max(int(total_frames), self.cfg.frames_per_batch), trust_policy=True,
+                         **on_device)
 
     # ------------------------------------------------------------ the step
     def _push(self, data: TensorDictBase) -> None:
@@ -117,7 +118,7 @@ class OnlineDDPGTrainer(RunLoop):
         if self.store_psi is not None:
             data = self.store_psi(data)
         if not self.agent.is_gvf:
-            data.set("rho", torch.ones(data.shape))
+            data.set("rho", torch.ones(data.shape, device=data.device))
         self.replay.extend(data)
 
     def update(self) -> dict:
@@ -292,8 +293,7 @@ def train(cfg) -> dict:
         return json.loads(done.read_text())
     seed = int(OmegaConf.select(cfg, "seed", default=0))
     device = OmegaConf.select(cfg, "device", default="cpu")
-    # the online learners are CPU-only in this version: "auto" means the CPU here
-    trainer = OnlineDDPGTrainer(cfg.algo, cfg.env, seed, out, device="cpu" if device == "auto" else device)
+    trainer = OnlineDDPGTrainer(cfg.algo, cfg.env, seed, out, device=device)
     try:
         if bool(OmegaConf.select(cfg, "resume", default=True)):
             trainer.resume()

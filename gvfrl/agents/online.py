@@ -157,21 +157,37 @@ class UnbatchedPolicy(TensorDictModuleBase):
 
     Args:
         module: a TensorDictModule(-like) with ``in_keys`` and ``out_keys``.
+        device (optional): the module's device; inputs elsewhere (CPU observations of an
+            evaluation episode) are moved there and the outputs moved back.
     """
 
-    def __init__(self, module) -> None:
+    def __init__(self, module, device=None) -> None:
         super().__init__()
         self.module = module
+        self.device = None if device is None else torch.device(device)
         self.in_keys = list(module.in_keys)
         self.out_keys = list(module.out_keys)
 
+    def _elsewhere(self, tensordict: TensorDictBase) -> bool:
+        if self.device is None:
+            return False
+        first = tensordict.get(self.in_keys[0])
+        return first.device != self.device
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Writes the module's outputs into ``tensordict``."""
-        if tensordict.batch_dims > 0:
+        moved = self._elsewhere(tensordict)
+        if tensordict.batch_dims > 0 and not moved:
             return self.module(tensordict)
-        sub = self.module(tensordict.select(*self.in_keys).unsqueeze(0).contiguous())
+        sub = tensordict.select(*self.in_keys)
+        if tensordict.batch_dims == 0:
+            sub = sub.unsqueeze(0)
+        source = tensordict.get(self.in_keys[0]).device
+        sub = self.module(sub.to(self.device).contiguous() if moved else sub.contiguous())
         for key in self.out_keys:
-            tensordict.set(key, sub.get(key)[0])
+            value = sub.get(key)
+            value = value[0] if tensordict.batch_dims == 0 else value
+            tensordict.set(key, value.to(source) if moved else value)
         return tensordict
 
 

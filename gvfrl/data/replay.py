@@ -74,12 +74,14 @@ def check_dataset(dataset: TensorDictBase, cumulant_keys: Sequence[str] = ("alph
             raise ValueError(f"dataset field {key!r} has shape {tuple(value.shape)}, expected (N, {', '.join(map(str, trailing))})")
 
 
-def _prioritized_buffer(capacity: int, generator: torch.Generator, rho_key: str) -> TensorDictReplayBuffer:
+def _prioritized_buffer(capacity: int, generator: torch.Generator, rho_key: str,
+                        device: torch.device | None = None) -> TensorDictReplayBuffer:
     if capacity < 1:
         raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+    # the storage may live on a device; the sum tree is torchrl's CPU one (the PyPI wheel's)
     rb = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(capacity),
-        sampler=PrioritizedSampler(capacity, alpha=1.0, beta=0.0),
+        storage=LazyTensorStorage(capacity, device=device if device is not None else "cpu"),
+        sampler=PrioritizedSampler(capacity, alpha=1.0, beta=0.0, device="cpu"),
         priority_key=rho_key,
     )
     rb.set_rng(generator)
@@ -91,10 +93,10 @@ class _ReplayBase:
 
     rho_key = "rho"
 
-    def __init__(self, capacity: int, generator: torch.Generator | None) -> None:
+    def __init__(self, capacity: int, generator: torch.Generator | None, device=None) -> None:
         self.capacity = int(capacity)
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
-        self.buffer = _prioritized_buffer(self.capacity, self.generator, self.rho_key)
+        self.buffer = _prioritized_buffer(self.capacity, self.generator, self.rho_key, device)
 
     def __len__(self) -> int:
         return len(self.buffer)
@@ -423,10 +425,13 @@ class TransitionReplay(_ReplayBase):
             ``extend`` computes rho with the current discriminator; without it, extended data
             must carry ``rho``.
         generator (torch.Generator, optional): sampling RNG.
+        device (optional): where the stored transitions live (default the CPU); the draw
+            uses torchrl's CPU sum tree either way.
     """
 
-    def __init__(self, capacity: int, *, importance: ImportanceRatio | None = None, generator: torch.Generator | None = None) -> None:
-        super().__init__(capacity, generator)
+    def __init__(self, capacity: int, *, importance: ImportanceRatio | None = None, generator: torch.Generator | None = None,
+                 device=None) -> None:
+        super().__init__(capacity, generator, device)
         self.importance = importance
         if importance is not None:
             importance.attach(self.buffer)
