@@ -146,7 +146,7 @@ def test_feeder_state_round_trip_and_cycle(dataset):
 @pytest.mark.parametrize("width", [16, 120, 10])
 @pytest.mark.parametrize("rows", [[0, 3, 4], [3, 4, 5], [], [2]])
 def test_mirror_rows_block_and_scattered_paths(width, rows):
-    from gvfrl.data.replay import _mirror_rows_
+    from gvfrl.data.transitions import _mirror_rows_
 
     rng = np.random.default_rng(0)
     px = rng.integers(0, 256, (6, 2, 3, width), dtype=np.uint8)

@@ -27,7 +27,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from tqdm.auto import tqdm
 
-from ..data.replay import OfflineReplay
+from ..data.transitions import DatasetTransitions
 from ..objectives.precision import precision_dtype
 from ..objectives.target_update import FusedSoftUpdate
 from ..training import RunLoop, compile_step, make_adam, save_atomic, seed_everything
@@ -105,17 +105,25 @@ def jackal_reward(speed: torch.Tensor, alpha: torch.Tensor, beta: torch.Tensor) 
     return speed * (torch.cos(beta) - alpha.abs())
 
 
+def reward_of_next_row(data: DatasetTransitions) -> torch.Tensor:
+    """The reward of transition t -> t + 1 for every row t (0 for the last row), (N,) m/s."""
+    n = data.n_rows
+    reward = torch.zeros(n)
+    reward[:-1] = jackal_reward(data.column("speed")[1:], data.column("alpha")[1:], data.column("beta")[1:])
+    return reward
+
+
 class PsiTable:
     """psi of every dataset row and of its mirror image, computed once by a frozen predictor.
 
-    Virtual index ``v = 2 t + f`` (f = 1: mirrored) as in :class:`~gvfrl.data.OfflineReplay`.
+    Virtual index ``v = 2 t + f`` (f = 1: mirrored) of :class:`~gvfrl.data.transitions.DatasetTransitions`.
     ``sample(batch)`` draws transitions uniformly over the rows that start one.
     """
 
     def __init__(self, dataset, predictor: TensorDictModule, *, flip: bool = True,
                  chunk: int = 1024, generator: torch.Generator | None = None,
                  progress: bool = True):
-        self.replay = OfflineReplay(dataset, 1, flip=flip)  # used for gather() only
+        self.data = DatasetTransitions(dataset, flip=flip)
         self.flip = flip
         n = dataset.shape[0]
         rep = PredictiveRepresentation(predictor, frozen=True)
@@ -130,18 +138,15 @@ class PsiTable:
                 for i in tqdm(it, desc=f"psi ({'mirrored' if f else 'original'})",
                               disable=not progress, leave=False):
                     r = rows[i:i + chunk]
-                    td = self.replay.gather(OfflineReplay.virtual_index(r, f), with_next=False)
+                    td = self.data.gather(DatasetTransitions.virtual_index(r, f), with_next=False)
                     out.append(rep(td).get("psi"))
                 psis.append(torch.cat(out))
         # psi[v] for v = 2 t + f
         self.psi = torch.stack(psis, 1).reshape(n * len(flips), -1) if flip else psis[0]
         self.state_dim = self.psi.shape[-1]
-        c = self.replay._cols
-        self.action = c["action"].clone()
-        self.reward_next = torch.zeros(n)
-        self.reward_next[:-1] = jackal_reward(dataset.get("speed")[1:].as_subclass(torch.Tensor),
-                                              c["alpha"][1:], c["beta"][1:])
-        self.starts = self.replay.transition_rows()
+        self.action = self.data.column("action").clone()
+        self.reward_next = reward_of_next_row(self.data)
+        self.starts = self.data.transition_rows()
         self.generator = generator or torch.Generator().manual_seed(0)
 
     def _psi(self, rows, f):
@@ -165,21 +170,17 @@ class ImageTransitions:
     """Uniform transitions with images for E2E-BCQ, gathered from the memory-mapped dataset."""
 
     def __init__(self, dataset, *, flip: bool = True, generator: torch.Generator | None = None):
-        self.replay = OfflineReplay(dataset, 1, flip=flip)
+        self.data = DatasetTransitions(dataset, flip=flip)
         self.flip = flip
-        self.starts = self.replay.transition_rows()
-        c = self.replay._cols
-        n = dataset.shape[0]
-        self.reward_next = torch.zeros(n)
-        self.reward_next[:-1] = jackal_reward(dataset.get("speed")[1:].as_subclass(torch.Tensor),
-                                              c["alpha"][1:], c["beta"][1:])
+        self.starts = self.data.transition_rows()
+        self.reward_next = reward_of_next_row(self.data)
         self.generator = generator or torch.Generator().manual_seed(0)
 
     def sample(self, batch_size: int) -> TensorDict:
         rows = self.starts[torch.randint(len(self.starts), (batch_size,), generator=self.generator)]
         f = (torch.randint(2, (batch_size,), generator=self.generator) if self.flip
              else torch.zeros(batch_size, dtype=torch.long))
-        td = self.replay.gather(OfflineReplay.virtual_index(rows, f), with_next=True)
+        td = self.data.gather(DatasetTransitions.virtual_index(rows, f), with_next=True)
         td.set(("next", "reward"), self.reward_next[rows].unsqueeze(-1))
         del td["next", "cumulant"]
         return td

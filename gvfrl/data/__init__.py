@@ -4,9 +4,11 @@ from .flip import flip_, flip_tensors_
 from .importance import ImportanceRatio, buffer_rho_bar
 from .replay import DATASET_FIELDS, OfflineReplay, TransitionReplay, check_dataset
 from .device_replay import DeviceOfflineReplay, make_offline_replay
+from .transitions import DatasetTransitions
 
 __all__ = [
     "DATASET_FIELDS",
+    "DatasetTransitions",
     "DeviceOfflineReplay",
     "ImportanceRatio",
     "OfflineReplay",

@@ -15,7 +15,7 @@ offline ``algo.gvf`` section and in the GVF-DDPG ``algo`` section.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import torch
