@@ -55,6 +55,8 @@ class PipelineConfig:
     # gvfrl.malloc, applied when the first train stage starts and kept by this process for
     # the stages after it; on in +experiment=paper
     keep_freed_memory: bool = False
+    # where training and the learned policies' evaluation run: auto | cpu | cuda | cuda:N
+    device: str = "auto"
 
 
 def _register():
@@ -66,6 +68,16 @@ def _register():
     reg_bags()
     register_eval_configs()
     ConfigStore.instance().store(name="pipeline_schema", node=PipelineConfig)
+
+
+def _compose(name: str, values: dict, *, choices=(), overrides=()) -> DictConfig:
+    """``conf/<name>.yaml`` with the config-group ``choices`` (e.g. "algo=gvf_bcq") and the
+    user's ``overrides`` strings, then the pipeline's typed ``values`` set key by key (the
+    structured schema checks each type): no value is turned back into an override string."""
+    c = compose(name, overrides=[*choices, *overrides])
+    for key, value in values.items():
+        OmegaConf.update(c, key, value.as_posix() if isinstance(value, Path) else value, merge=False)
+    return c
 
 
 def _stage(name: str) -> None:
@@ -80,10 +92,8 @@ def _collect(cfg, out: Path) -> Path:
         return bags
     if bags.exists():  # an interrupted collection: its last bag may be partial
         shutil.rmtree(bags)
-    c = compose("collect", overrides=[
-        f"out={bags}", f"roads=[{','.join(cfg.train_roads)}]",
-        f"directions=[{','.join(cfg.directions)}]", f"seconds_per_bag={cfg.seconds_per_bag}",
-        f"seed={cfg.seed}", f"progress={str(cfg.progress).lower()}"])
+    c = _compose("collect", {"out": bags, "roads": list(cfg.train_roads), "directions": list(cfg.directions),
+                             "seconds_per_bag": cfg.seconds_per_bag, "seed": cfg.seed, "progress": cfg.progress})
     collect(OmegaConf.to_object(c))
     (bags / "DONE").write_text("complete\n")
     return bags
@@ -95,9 +105,8 @@ def _process(cfg, out: Path, bags: Path) -> Path:
     if (ds / "meta.json").exists():
         print(f"dataset already built in {ds}")
         return ds
-    c = compose("process", overrides=[
-        f"inputs=[{bags}]", f"out={ds}", f"roads_file={bags / 'roads.yaml'}",
-        f"workers={cfg.workers}", f"progress={str(cfg.progress).lower()}"])
+    c = _compose("process", {"inputs": [bags.as_posix()], "out": ds, "roads_file": bags / "roads.yaml",
+                             "workers": cfg.workers, "progress": cfg.progress})
     build_dataset(OmegaConf.to_object(c))
     return ds
 
@@ -108,9 +117,9 @@ def _train(cfg, out: Path, ds: Path, algo: str) -> Path:
     from .train import run as train_run
     tdir = out / ("train" if algo == "gvf_bcq" else "train_e2e")
     overrides = list(cfg.train_overrides if algo == "gvf_bcq" else cfg.e2e_overrides)
-    c = compose("train", overrides=[f"algo={algo}", f"dataset={ds}", f"out_dir={tdir}",
-                                    f"seed={cfg.seed}", f"progress={str(cfg.progress).lower()}",
-                                    f"keep_freed_memory={str(cfg.keep_freed_memory).lower()}", *overrides])
+    c = _compose("train", {"dataset": ds, "out_dir": tdir, "seed": cfg.seed, "progress": cfg.progress,
+                           "keep_freed_memory": cfg.keep_freed_memory, "device": cfg.device},
+                 choices=[f"algo={algo}"], overrides=overrides)
     if not (tdir / "policy.pt").exists():
         train_run(c)
     else:
@@ -132,15 +141,13 @@ def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
         group, label = _POLICY[method]
         edir = out / "eval" / method
         if not (edir / "summary.csv").exists():
-            ov = [f"policy={group}", f"policy.label={label}", f"out_dir={edir}",
-                  f"grid.roads=[{','.join(cfg.eval_roads)}]",
-                  f"grid.max_speeds=[{','.join(str(s) for s in cfg.eval_speeds)}]",
-                  f"grid.directions=[{','.join(cfg.eval_directions)}]",
-                  f"duration_s={cfg.eval_seconds}", f"seed={cfg.seed}",
-                  f"workers={cfg.workers}", f"progress={str(cfg.progress).lower()}"]
+            values = {"policy.label": label, "out_dir": edir, "grid.roads": list(cfg.eval_roads),
+                      "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
+                      "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
+                      "seed": cfg.seed, "workers": cfg.workers, "progress": cfg.progress}
             if group == "checkpoint":
-                ov.append(f"policy.path={policies[method]}")
-            evaluate(compose("evaluate", overrides=ov), edir)
+                values.update({"policy.path": policies[method], "policy.device": cfg.device})
+            evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)
         rows += read_summary_csv(edir / "summary.csv")
     return rows
 

@@ -7,6 +7,6 @@ label: GVF-BCQ
 path: ???            # policy.pt of python -m gvfrl.train, or a pickled TensorDictModule
 loader: null         # "module:function" -> function(path, env, device) returns the actor
 num_samples: null    # BCQ candidate actions per step; null = the trained value
-device: cpu
+device: auto       # auto | cpu | cuda | cuda:N (auto: CUDA when present)
 action_key: action
 torch_threads: 1

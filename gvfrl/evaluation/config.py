@@ -104,7 +104,7 @@ class CheckpointPolicyConfig:
     path: str = MISSING
     loader: Optional[str] = None
     num_samples: Optional[int] = None
-    device: str = "cpu"
+    device: str = "auto"  # auto | cpu | cuda | cuda:N (auto: CUDA when present)
     action_key: str = "action"
     torch_threads: int = 1
 

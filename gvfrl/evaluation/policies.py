@@ -345,9 +345,10 @@ def load_checkpoint_module(path: str, loader: str | None, env, device: str,
 
 @register_policy("checkpoint")
 def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
-    module = load_checkpoint_module(pcfg.path, pcfg.loader, env, pcfg.device,
-                                    pcfg.num_samples)
-    return TensorDictPolicy(module, pcfg.device, pcfg.action_key, seed)
+    from ..training.device import resolve_device
+    device = str(resolve_device(pcfg.device, "policy.device"))
+    module = load_checkpoint_module(pcfg.path, pcfg.loader, env, device, pcfg.num_samples)
+    return TensorDictPolicy(module, device, pcfg.action_key, seed)
 
 
 def make_policy(cfg, env, seed: int = 0) -> DrivingPolicy:
