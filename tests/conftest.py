@@ -1,7 +1,32 @@
 """Shared test fixtures."""
 
+import os
+import shutil
+import tempfile
+
 import pytest
 import torch
+
+_CACHE_ENV = "GVFRL_CACHE_DIR"
+_cache_env: dict = {}
+
+
+def pytest_configure(config):
+    """The session's on-disk texture cache (gvfrl.sim.worlds) lives in a temporary folder,
+    never in the user's ~/.cache; child processes inherit it."""
+    _cache_env["old"] = os.environ.get(_CACHE_ENV)
+    _cache_env["tmp"] = tempfile.mkdtemp(prefix="gvfrl-test-cache-")
+    os.environ[_CACHE_ENV] = _cache_env["tmp"]
+
+
+def pytest_unconfigure(config):
+    if "tmp" in _cache_env:
+        shutil.rmtree(_cache_env.pop("tmp"), ignore_errors=True)
+        old = _cache_env.pop("old")
+        if old is None:
+            os.environ.pop(_CACHE_ENV, None)
+        else:
+            os.environ[_CACHE_ENV] = old
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,8 @@ Terminated when the car leaves the road (|trackPos| > 1); truncated at ``max_ste
 120 s). On reset the next track is drawn by the appendix's eq. 15 (``road_sampling=
 "priority"``): P(i) = exp(-n_i / kappa) / sum_j exp(-n_j / kappa), kappa = mean_j n_j, where
 n_i is the number of steps the agent reached the last time track i was used (equal at start).
+A seeded reset restarts that history with the RNG (``reset(seed=s)`` reproduces an episode
+on a used env); unseeded resets keep it (docs/simulator.md, "Reset semantics").
 
 ``info`` carries TORCS's sensor names and units: ``trackPos`` (= 2 toMiddle / width),
 ``angle`` (track axis minus yaw, rad, in [-pi, pi]), ``speedX`` (km/h), ``distFromStart`` (m),
@@ -114,10 +116,26 @@ class TorcsLikeEnv(RoadCameraEnv):
     def _speed_obs(self) -> float:
         return self.sim.vehicle.speed_kmh
 
+    def restart_history(self) -> None:
+        """Forget the eq. 15 history: every n_i back to 0 and the "cycle" order back to the
+        first track, as in a new env (a seeded reset does this)."""
+        self.n_steps = np.zeros(len(self.roads))
+        self._road_i = -1
+        self.t = 0
+
     def reset(self, *, seed=None, options=None):
-        # record how far the agent got on the track just left (n_i of eq. 15)
-        if self._road_i >= 0 and self.t > 0:
-            self.n_steps[self._road_i] = self.t
+        """Start an episode on the next track.
+
+        ``seed`` given: the RNG is reseeded and the eq. 15 history restarted together
+        (:meth:`restart_history`), so ``reset(seed=s)`` reproduces the same episodes on a
+        used env as on a new one. ``seed`` None: the history persists (a curriculum over
+        the run): the steps reached on the track just left become its n_i.
+        ``options={"road": name}`` picks the track instead of drawing it.
+        """
+        if seed is not None:
+            self.restart_history()
+        elif self._road_i >= 0 and self.t > 0:
+            self.n_steps[self._road_i] = self.t  # n_i of eq. 15: how far the agent got
         super().reset(seed=seed)
         options = options or {}
         if "road" in options:

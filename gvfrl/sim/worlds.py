@@ -36,7 +36,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import math
+import os
+import tempfile
+import time
+import warnings
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +69,10 @@ __all__ = [
     "load_road_spec",
     "list_roads",
     "load_world",
+    "TEXTURE_BUILDER_VERSION",
+    "texture_cache_dir",
+    "texture_cache_key",
+    "cached_texture",
 ]
 
 ENVS_DIR = Path(__file__).resolve().parents[2] / "envs"
@@ -416,6 +425,143 @@ def build_texture(spec: RoadSpec, road: Road):
     return None, gray, x0, y1, res
 
 
+# ----------------------------------------------------------------------------------------------
+# On-disk cache of built textures
+# ----------------------------------------------------------------------------------------------
+TEXTURE_BUILDER_VERSION = 1  # bump when build_texture paints differently
+CACHE_DIR_ENV = "GVFRL_CACHE_DIR"  # "off" disables the disk cache
+_STALE_TMP_S = 3600.0  # s: a temp file this old was left by a killed writer
+
+
+def texture_cache_dir() -> Path | None:
+    """The folder of cached textures: ``$GVFRL_CACHE_DIR/textures``, by default
+    ``$XDG_CACHE_HOME/gvfrl/textures`` (``~/.cache/gvfrl/textures``); None if
+    ``GVFRL_CACHE_DIR=off``. Read at each call, so tests can point it elsewhere."""
+    root = os.environ.get(CACHE_DIR_ENV, "")
+    if root.strip().lower() == "off":
+        return None
+    if not root:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gvfrl"
+    return Path(root).expanduser() / "textures"
+
+
+@functools.cache
+def _builder_digest() -> str:
+    """Hash of the code that paints a texture (this module and the road geometry), so that
+    an edit of the builder invalidates the cache even if TEXTURE_BUILDER_VERSION was not
+    bumped, plus the numpy and OpenCV versions (their RNG and drawing)."""
+    from . import road as road_module
+    h = hashlib.sha256(f"{TEXTURE_BUILDER_VERSION}|{np.__version__}|{cv2.__version__}".encode())
+    for mod_file in (__file__, road_module.__file__):
+        try:
+            h.update(Path(mod_file).read_bytes())
+        except OSError:  # no source (a frozen install): the version alone keys the builder
+            pass
+    return h.hexdigest()
+
+
+def texture_cache_key(spec: RoadSpec, road: Road) -> str:
+    """Hex key of a texture: the world file's content, the parsed spec (with a replaced
+    surface), the surfaces' looks, the world scale, the road's centerline and the builder
+    (version and code). Any change to one of them gives a new key."""
+    h = hashlib.sha256(_builder_digest().encode())
+    h.update(Path(spec.path).read_bytes() if spec.path else b"")
+    h.update(repr(dataclasses.replace(spec, path="")).encode())
+    h.update(repr(get_surface(spec.surface)).encode())
+    h.update(repr(get_surface(spec.roadside or "grass")).encode())
+    h.update(repr(WORLD_SCALES[spec.world]).encode())
+    h.update(np.ascontiguousarray(road.points, np.float64).tobytes())
+    h.update(repr(float(road.half_width)).encode())
+    return h.hexdigest()[:32]
+
+
+def _entry_stem(spec: RoadSpec) -> str:
+    return f"{spec.world}-{spec.name}@{spec.surface}"
+
+
+def _read_entry(path: Path, key: str):
+    """The texture tuple stored at ``path``, or None if it is missing or unusable (truncated,
+    corrupt: the zip's CRC-32 is checked on reading, wrong key, inconsistent arrays)."""
+    try:
+        f = open(path, "rb")
+    except OSError:  # no entry (or no folder): a miss
+        return None
+    try:
+        with f, np.load(f, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                return None
+            gray = z["gray"]
+            texture = z["texture"] if "texture" in z.files else None
+            x0, y1, res = (float(v) for v in z["origin"])
+    except Exception as e:  # noqa: BLE001 - any unreadable entry is rebuilt, never fatal
+        warnings.warn(f"texture cache: unreadable entry {path} ({type(e).__name__}: {e}); "
+                      "rebuilding it", RuntimeWarning, stacklevel=3)
+        return None
+    ok = gray.dtype == np.uint8 and gray.ndim == 2 and np.isfinite([x0, y1, res]).all()
+    if texture is not None:
+        ok = ok and texture.dtype == np.uint8 and texture.shape == gray.shape + (3,)
+    if not ok:
+        warnings.warn(f"texture cache: inconsistent entry {path}; rebuilding it",
+                      RuntimeWarning, stacklevel=3)
+        return None
+    return texture, gray, x0, y1, res
+
+
+def _write_entry(folder: Path, path: Path, key: str, built) -> None:
+    """Store ``built`` at ``path`` atomically (a temp file in the same folder, then
+    ``os.replace``: readers and concurrent writers see a whole entry or none), then remove
+    this road's entries of other keys and temp files left by killed writers. A failure
+    (read-only or full disk) only warns."""
+    texture, gray, x0, y1, res = built
+    arrays = {"key": np.array(key), "gray": gray, "origin": np.array([x0, y1, res], np.float64)}
+    if texture is not None:
+        arrays["texture"] = texture
+    tmp = None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+        tmp = None
+    except OSError as e:
+        warnings.warn(f"texture cache: cannot write {path} ({e}); continuing without it",
+                      RuntimeWarning, stacklevel=3)
+        return
+    finally:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+    stem = path.name.rsplit("-", 1)[0]
+    now = time.time()
+    for other in folder.iterdir():
+        name = other.name
+        try:
+            if name.endswith(".npz") and name.rsplit("-", 1)[0] == stem and other != path:
+                other.unlink()  # an entry of an older version of this road
+            elif (name.startswith(f".{stem}-") and name.endswith(".tmp")
+                  and now - other.stat().st_mtime > _STALE_TMP_S):
+                other.unlink()
+        except OSError:
+            pass  # another process removed it first
+
+
+def cached_texture(spec: RoadSpec, road: Road):
+    """:func:`build_texture`'s result, read from the disk cache (:func:`texture_cache_dir`)
+    when an entry of the same :func:`texture_cache_key` is there, else built and stored.
+    An unreadable entry is rebuilt and replaced."""
+    folder = texture_cache_dir()
+    if folder is None:
+        return build_texture(spec, road)
+    key = texture_cache_key(spec, road)
+    path = folder / f"{_entry_stem(spec)}-{key}.npz"
+    hit = _read_entry(path, key)
+    if hit is not None:
+        return hit
+    built = build_texture(spec, road)
+    _write_entry(folder, path, key, built)
+    return built
+
+
 @functools.lru_cache(maxsize=8)
 def _load_world_cached(world: str, name: str, envs_dir: str, surface: str | None) -> World:
     path = Path(envs_dir) / world / f"{name}.yaml"
@@ -429,13 +575,16 @@ def _load_world_cached(world: str, name: str, envs_dir: str, surface: str | None
         get_surface(surface, f"load_world({world!r}, {name!r})")
         spec = dataclasses.replace(spec, surface=surface)
     road = Road(centerline(spec), spec.lane_width / 2, spec.name, spec.crossing)
-    texture, gray, x0, y1, res = build_texture(spec, road)
+    texture, gray, x0, y1, res = cached_texture(spec, road)
     return World(spec, road, texture, gray, x0, y1, res)
 
 
 def load_world(world: str = "jackal", name: str = "circle", surface: str | None = None,
                envs_dir=None) -> World:
     """Load (and cache) the world ``envs/<world>/<name>.yaml`` with its texture.
+
+    The last 8 worlds stay in memory; textures are also kept on disk
+    (:func:`cached_texture`), so a new process builds each texture only once.
 
     ``surface`` replaces the file's floor (e.g. a training road laid on the test carpet).
     """
