@@ -1,28 +1,28 @@
 """Shared test fixtures."""
 
 import os
-import shutil
 import tempfile
 
 import pytest
 import torch
 
 _CACHE_ENV = "GVFRL_CACHE_DIR"
-_cache_env: dict = {}
+_saved_cache_env: dict = {}
 
 
 def pytest_configure(config):
-    """The session's on-disk texture cache (gvfrl.sim.worlds) lives in a temporary folder,
-    never in the user's ~/.cache; child processes inherit it."""
-    _cache_env["old"] = os.environ.get(_CACHE_ENV)
-    _cache_env["tmp"] = tempfile.mkdtemp(prefix="gvfrl-test-cache-")
-    os.environ[_CACHE_ENV] = _cache_env["tmp"]
+    """Tests keep the on-disk texture cache (gvfrl.sim.worlds) in the system's temporary
+    folder, never in the user's ~/.cache: one folder per user, kept between sessions (an
+    entry is keyed by everything that builds it, so a stale one is never read; the cache's
+    own tests use fresh folders). Child processes inherit it."""
+    _saved_cache_env["old"] = os.environ.get(_CACHE_ENV)
+    uid = os.getuid() if hasattr(os, "getuid") else os.getpid()
+    os.environ[_CACHE_ENV] = os.path.join(tempfile.gettempdir(), f"gvfrl-test-cache-{uid}")
 
 
 def pytest_unconfigure(config):
-    if "tmp" in _cache_env:
-        shutil.rmtree(_cache_env.pop("tmp"), ignore_errors=True)
-        old = _cache_env.pop("old")
+    if "old" in _saved_cache_env:
+        old = _saved_cache_env.pop("old")
         if old is None:
             os.environ.pop(_CACHE_ENV, None)
         else:

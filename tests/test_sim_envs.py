@@ -16,7 +16,10 @@ from gvfrl.sim.vehicles import Car, CarParams, Jackal, JackalParams, car_target_
 def test_gymnasium_env_checker():
     from gymnasium.utils.env_checker import check_env
     check_env(gym.make("gvfrl/JackalLane-v0", road="oval").unwrapped, skip_render_check=False)
-    check_env(gym.make("gvfrl/TorcsLike-v0", roads=["dirt-4", "spring"]).unwrapped)
+    check_env(gym.make("gvfrl/JackalLane-v0").unwrapped)
+    # defaults: the nine training tracks drawn by eq. 15 (the checker resets with one seed
+    # several times and expects the same episode each time)
+    check_env(gym.make("gvfrl/TorcsLike-v0").unwrapped)
 
 
 def test_torchrl_check_env_specs():
@@ -97,6 +100,101 @@ def test_priority_road_sampling_formula():
     env.reset()
     assert env.n_steps[env.roads.index(first)] == 5
     assert np.allclose(env.road_probabilities(), priority_probabilities(env.n_steps))
+
+
+def _episodes(env, seed, lengths):
+    """reset(seed=seed), then one episode per length (unseeded resets between them), each
+    driven with a fixed action until its length or the end; (road, pixels, reward) rows."""
+    rows = []
+    obs, info = env.reset(seed=seed)
+    for k, n in enumerate(lengths):
+        if k:
+            obs, info = env.reset()
+        rows.append((info["road"], obs["pixels"].copy(), None))
+        for _ in range(n):
+            obs, r, term, trunc, info = env.step([0.05, 0.3])
+            rows.append((info["road"], obs["pixels"].copy(), r))
+            if term or trunc:
+                break
+    return rows
+
+
+def _same_rows(a, b):
+    return len(a) == len(b) and all(x[0] == y[0] and np.array_equal(x[1], y[1]) and x[2] == y[2]
+                                    for x, y in zip(a, b))
+
+
+def test_seeded_reset_reproduces_episodes_on_a_used_env():
+    lengths = [6, 3, 8, 2]
+    fresh = _episodes(TorcsLikeEnv(), 7, lengths)
+    used = TorcsLikeEnv()
+    _episodes(used, 1, [90, 1, 60, 2, 120, 40])  # a history: eq. 15 is far from uniform now
+    assert used.n_steps.std() > 10 and not np.allclose(used.road_probabilities(), 1 / 9)
+    assert _same_rows(_episodes(used, 7, lengths), fresh)
+    assert len({r[0] for r in fresh}) > 1  # several tracks were drawn
+    # the history restarts with the seed, and then grows again over unseeded resets
+    used.reset(seed=3)
+    assert np.array_equal(used.n_steps, np.zeros(9))
+    road = used.roads[used._road_i]
+    for _ in range(4):
+        used.step([0.0, 0.0])
+    used.reset()
+    assert used.n_steps[used.roads.index(road)] == 4 and used.n_steps.sum() == 4
+
+
+def test_cycle_sampling_restarts_with_the_seed():
+    env = TorcsLikeEnv(roads=["dirt-2", "forza", "g-track-1"], road_sampling="cycle")
+    seen = []
+    for seed in (0, None, 5, None, None, None):
+        _, info = env.reset(seed=seed)
+        env.step([0.0, 0.0])
+        seen.append(info["road"])
+    assert seen == ["dirt-2", "forza", "dirt-2", "forza", "g-track-1", "dirt-2"]
+
+
+def test_batched_env_keeps_the_history_across_its_resets():
+    """TorchRL's path: BatchedGymEnv.set_seed seeds env i once with seed + i, then the
+    rollout's partial resets are unseeded, so eq. 15's n_i accumulate (a curriculum)."""
+    import torch
+    from gvfrl.envs import BatchedGymEnv
+    roads = ["dirt-2", "forza", "g-track-1"]
+    envs = [TorcsLikeEnv(roads=roads, max_steps=m) for m in (3, 5)]
+    benv = BatchedGymEnv(envs)
+    benv.set_seed(11)
+    g = torch.Generator().manual_seed(0)
+    benv.rollout(31, lambda td: td.set("action", torch.rand(2, 2, generator=g) * 2 - 1),
+                 break_when_any_done=False)
+    for env, m in zip(envs, (3, 5)):
+        # every finished episode truncated at m steps; its track keeps n_i = m
+        assert env.n_steps.sum() > 0 and set(np.unique(env.n_steps)) <= {0.0, float(m)}
+    # the same envs driven by hand: set_seed's reset(seed + i), then unseeded resets
+    for i, m in enumerate((3, 5)):
+        hand = TorcsLikeEnv(roads=roads, max_steps=m)
+        hand.reset(seed=11 + i)
+        for _ in range(31):
+            hand.reset() if hand.t in (0, m) else None
+            hand.step([0.0, 0.0])
+        assert np.array_equal(hand.n_steps, envs[i].n_steps)
+
+
+def test_eq15_track_draws_at_reset_follow_the_formula():
+    """2,000 resets with fixed n_i (no steps between them, so nothing is recorded): the
+    drawn tracks against eq. 15 by a chi-square test (fixed seed: deterministic)."""
+    from scipy.stats import chi2
+    roads = ["dirt-2", "forza", "g-track-1", "g-track-2"]
+    n = np.array([0.0, 150.0, 400.0, 900.0])
+    env = TorcsLikeEnv(roads=roads)
+    env.reset(seed=2024)
+    env.n_steps = n.copy()
+    counts = np.zeros(len(roads))
+    for _ in range(2000):
+        _, info = env.reset()
+        counts[roads.index(info["road"])] += 1
+    assert np.array_equal(env.n_steps, n)
+    p = np.exp(-n / n.mean()) / np.exp(-n / n.mean()).sum()  # eq. 15, kappa = mean n
+    expected = 2000 * p
+    stat = ((counts - expected) ** 2 / expected).sum()
+    assert stat < chi2.ppf(0.999, df=len(roads) - 1), (counts, expected)
 
 
 def test_mirror_symmetry_image_and_labels():
