@@ -1,8 +1,11 @@
 """Simulator speed: env steps/s with image observations (both worlds) against highway-env's
-lane-keeping-v0 with an 84x84 grayscale image observation, and full-HD frames rendered and
-JPEG-encoded per second on one core.
+lane-keeping-v0 with an 84x84 grayscale image observation, full-HD frames rendered and
+JPEG-encoded per second on one core, and the first reset of a new env on each road: texture
+built (cold, empty disk cache), read from the disk cache, or in memory (times: ``ratio`` is
+the speed-up, cold time / this time; the cold build is the baseline, in the same run).
 
 Prints one JSON line per figure. Usage: python bench/bench_sim.py [--steps N]
+[--only steps|first_reset]
 """
 
 from __future__ import annotations
@@ -10,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
+import tempfile
 import time
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -101,11 +106,66 @@ def fullhd_jpeg(n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _new_env(world: str, road: str):
+    from gvfrl.envs import JackalLaneEnv, TorcsLikeEnv
+    return JackalLaneEnv(road=road) if world == "jackal" else TorcsLikeEnv(roads=[road])
+
+
+def first_reset_ms(world: str, road: str) -> float:
+    """ms from constructing a new env on ``road`` to its first observation."""
+    t0 = time.perf_counter()
+    _new_env(world, road).reset(seed=0)
+    return (time.perf_counter() - t0) * 1e3
+
+
+def first_resets(world: str) -> None:
+    """The first reset of a new env on each training road with the texture built (cold),
+    read from the disk cache (a new process after another built it), or in memory (another
+    env of the process built it); and a reset of a used env that has driven the road."""
+    from gvfrl.sim.worlds import CACHE_DIR_ENV, _load_world_cached, list_roads
+    roads = list_roads(world, "train")
+    saved = os.environ.get(CACHE_DIR_ENV)
+    with tempfile.TemporaryDirectory() as d:
+        os.environ[CACHE_DIR_ENV] = d  # an empty disk cache of this run
+        try:
+            times = {}
+            for mode in ("cold", "disk", "memory"):
+                if mode != "memory":
+                    _load_world_cached.cache_clear()
+                times[mode] = [first_reset_ms(world, r) for r in roads]
+            env = _new_env(world, roads[0])
+            env.reset(seed=0)
+            t0 = time.perf_counter()
+            for _ in range(50):
+                env.reset()
+            times["used_env"] = [(time.perf_counter() - t0) / 50 * 1e3]
+        finally:
+            _load_world_cached.cache_clear()
+            if saved is None:
+                os.environ.pop(CACHE_DIR_ENV, None)
+            else:
+                os.environ[CACHE_DIR_ENV] = saved
+    cold = statistics.mean(times["cold"])
+    for mode, ts in times.items():
+        v = statistics.mean(ts)
+        emit(name=f"first_reset_ms_{world}_{mode}" if mode != "used_env" else f"reset_ms_{world}_used_env",
+             value=round(v, 2), unit="ms", baseline=round(cold, 2),
+             baseline_name="first reset, texture built (cold)", ratio=round(cold / v, 1),
+             roads=len(ts) if mode != "used_env" else 1, min_ms=round(min(ts), 2),
+             max_ms=round(max(ts), 2))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--only", choices=("steps", "first_reset"), default=None)
     args = ap.parse_args()
+    if args.only != "steps":
+        for world in ("torcs", "jackal"):
+            first_resets(world)
+    if args.only == "first_reset":
+        return
     try:
         base = highway(max(args.steps // 10, 100))
     except ImportError:

@@ -562,7 +562,10 @@ def cached_texture(spec: RoadSpec, road: Road):
     return built
 
 
-@functools.lru_cache(maxsize=8)
+_WORLDS_IN_MEMORY = 16  # the 15 TORCS-like tracks, or the Jackal roads on both carpets
+
+
+@functools.lru_cache(maxsize=_WORLDS_IN_MEMORY)
 def _load_world_cached(world: str, name: str, envs_dir: str, surface: str | None) -> World:
     path = Path(envs_dir) / world / f"{name}.yaml"
     if not path.exists():
@@ -583,7 +586,8 @@ def load_world(world: str = "jackal", name: str = "circle", surface: str | None 
                envs_dir=None) -> World:
     """Load (and cache) the world ``envs/<world>/<name>.yaml`` with its texture.
 
-    The last 8 worlds stay in memory; textures are also kept on disk
+    The last 16 worlds stay in memory (an env visiting each of the nine training tracks
+    shares them with the other envs of the process); textures are also kept on disk
     (:func:`cached_texture`), so a new process builds each texture only once.
 
     ``surface`` replaces the file's floor (e.g. a training road laid on the test carpet).
