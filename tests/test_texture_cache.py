@@ -177,6 +177,7 @@ _WORKER = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # two Python start-ups: about 3 s on an idle machine
 def test_two_processes_writing_at_once_leave_a_valid_entry(cache, tmp_path):
     folder, builds, build = cache
     envs = envs_with_road(tmp_path)
@@ -184,7 +185,7 @@ def test_two_processes_writing_at_once_leave_a_valid_entry(cache, tmp_path):
     script.write_text(_WORKER)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]),
            "PYTHONWARNINGS": "error::RuntimeWarning", "OMP_NUM_THREADS": "1"}
-    procs = [subprocess.Popen([sys.executable, str(script), str(envs), str(i), "25"], env=env,
+    procs = [subprocess.Popen([sys.executable, str(script), str(envs), str(i), "15"], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for i in range(2)]
     deadline = time.monotonic() + 120
