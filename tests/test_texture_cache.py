@@ -85,18 +85,26 @@ def test_a_changed_world_file_or_builder_invalidates(cache, tmp_path, monkeypatc
     folder, builds, build = cache
     envs = envs_with_road(tmp_path, brightness=235)
     bright = reload("jackal", "mine", envs_dir=envs)
+    (entry_bright,) = folder.glob("*.npz")
     envs_with_road(tmp_path, brightness=120)  # darker tape: another texture
     dark = reload("jackal", "mine", envs_dir=envs)
     assert len(builds) == 2
     assert not np.array_equal(dark.texture, bright.texture)
     assert_same_texture(dark, build(dark.spec, dark.road))
-    assert len(list(folder.glob("*.npz"))) == 1  # the old version's entry is gone
+    (entry_dark,) = set(folder.glob("*.npz")) - {entry_bright}
+    # both unused for two days; reading the dark one marks it used
+    two_days_ago = time.time() - 2 * 86400
+    for e in (entry_bright, entry_dark):
+        os.utime(e, (two_days_ago, two_days_ago))
     assert_same_texture(reload("jackal", "mine", envs_dir=envs), build(dark.spec, dark.road))
     assert len(builds) == 2
-    # a change of the file's bytes alone (a comment) is a new key too
+    # a change of the file's bytes alone (a comment) is a new key too; writing its entry
+    # removes the road's entry unused for two days and keeps the one just read
     envs_with_road(tmp_path, brightness=120, extra="# a comment\n")
     reload("jackal", "mine", envs_dir=envs)
     assert len(builds) == 3
+    assert not entry_bright.exists() and entry_dark.exists()
+    assert len(list(folder.glob("*.npz"))) == 2
     # a new builder version
     try:
         with monkeypatch.context() as m:
@@ -107,8 +115,10 @@ def test_a_changed_world_file_or_builder_invalidates(cache, tmp_path, monkeypatc
         worlds._builder_digest.cache_clear()
     assert len(builds) == 4
     # a replaced surface is its own entry, next to the file's
+    n_entries = len(list(folder.glob("*.npz")))
     reload("jackal", "mine", surface="carpet_b", envs_dir=envs)
-    assert len(builds) == 5 and len(list(folder.glob("*.npz"))) == 2
+    assert len(builds) == 5 and len(list(folder.glob("*@carpet_b-*.npz"))) == 1
+    assert len(list(folder.glob("*.npz"))) == n_entries + 1
 
 
 def _flip_middle_byte(p: Path):

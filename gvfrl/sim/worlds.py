@@ -431,6 +431,7 @@ def build_texture(spec: RoadSpec, road: Road):
 TEXTURE_BUILDER_VERSION = 1  # bump when build_texture paints differently
 CACHE_DIR_ENV = "GVFRL_CACHE_DIR"  # "off" disables the disk cache
 _STALE_TMP_S = 3600.0  # s: a temp file this old was left by a killed writer
+_UNUSED_ENTRY_S = 86400.0  # s: another key's entry of a road unused this long is removed
 
 
 def texture_cache_dir() -> Path | None:
@@ -504,14 +505,19 @@ def _read_entry(path: Path, key: str):
         warnings.warn(f"texture cache: inconsistent entry {path}; rebuilding it",
                       RuntimeWarning, stacklevel=3)
         return None
+    try:
+        os.utime(path)  # last use: what the removal of unused entries goes by
+    except OSError:
+        pass
     return texture, gray, x0, y1, res
 
 
 def _write_entry(folder: Path, path: Path, key: str, built) -> None:
     """Store ``built`` at ``path`` atomically (a temp file in the same folder, then
     ``os.replace``: readers and concurrent writers see a whole entry or none), then remove
-    this road's entries of other keys and temp files left by killed writers. A failure
-    (read-only or full disk) only warns."""
+    this road's entries of other keys unused for a day (an edited world file; checkouts of
+    other builder versions sharing the folder keep theirs while they use them) and temp
+    files left by killed writers. A failure (read-only or full disk) only warns."""
     texture, gray, x0, y1, res = built
     arrays = {"key": np.array(key), "gray": gray, "origin": np.array([x0, y1, res], np.float64)}
     if texture is not None:
@@ -536,8 +542,9 @@ def _write_entry(folder: Path, path: Path, key: str, built) -> None:
     for other in folder.iterdir():
         name = other.name
         try:
-            if name.endswith(".npz") and name.rsplit("-", 1)[0] == stem and other != path:
-                other.unlink()  # an entry of an older version of this road
+            if (name.endswith(".npz") and name.rsplit("-", 1)[0] == stem and other != path
+                    and now - other.stat().st_mtime > _UNUSED_ENTRY_S):
+                other.unlink()
             elif (name.startswith(f".{stem}-") and name.endswith(".tmp")
                   and now - other.stat().st_mtime > _STALE_TMP_S):
                 other.unlink()
