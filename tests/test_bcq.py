@@ -290,7 +290,7 @@ class LinearTwin(nn.Module):
 def test_critic_target_matches_hand_computation():
     torch.manual_seed(0)
     n, lmbda, gamma = 4, 0.75, 0.9
-    actor = BCQPerturbation(S, [-10.0, -10.0], [10.0, 10.0], phi=0.0, hidden=4)  # xi = identity in the box
+    actor = BCQPerturbation(S, [-10.0, -10.0], [10.0, 10.0], action_flexibility=0.0, hidden=4)  # xi = identity in the box
     loss = BCQLoss(actor, LinearTwin(), StubVAE(n), num_action_samples=n, lmbda=lmbda, reduction="none")
     loss.make_value_estimator(gamma=gamma)
     SoftUpdate(loss, tau=0.005)
@@ -319,7 +319,7 @@ def test_critic_target_matches_hand_computation():
 
 def test_lmbda_one_is_clipped_double_q_and_zero_is_max():
     torch.manual_seed(0)
-    actor = BCQPerturbation(S, [-10.0, -10.0], [10.0, 10.0], phi=0.0, hidden=4)
+    actor = BCQPerturbation(S, [-10.0, -10.0], [10.0, 10.0], action_flexibility=0.0, hidden=4)
     s2 = make_data()["next", "psi"]
     values = {}
     for lmbda in (0.0, 1.0):
@@ -386,9 +386,9 @@ def test_vae_log_std_clamp_and_latent_clip_and_box():
     torch.testing.assert_close(a, torch.stack([HIGH[0], LOW[1]]).expand(100, 2))
 
 
-def test_perturbation_is_bounded_by_phi_half_range_and_stays_in_box():
+def test_perturbation_is_bounded_by_action_flexibility_half_range_and_stays_in_box():
     torch.manual_seed(0)
-    actor = BCQPerturbation(S, LOW, HIGH, phi=0.05, hidden=8)
+    actor = BCQPerturbation(S, LOW, HIGH, action_flexibility=0.05, hidden=8)
     with torch.no_grad():
         actor.net[-1].bias[:] = torch.tensor([30.0, -30.0])  # saturate tanh
     a = LOW + (HIGH - LOW) * torch.rand(500, A)
@@ -452,7 +452,7 @@ def test_policy_picks_the_q1_argmax_among_candidates():
     torch.manual_seed(0)
     n = 7
     vae = StubVAE(n)
-    actor = BCQPerturbation(S, [-10.0, -10.0], [10.0, 10.0], phi=0.0, hidden=4)
+    actor = BCQPerturbation(S, [-10.0, -10.0], [10.0, 10.0], action_flexibility=0.0, hidden=4)
     critic = LinearTwin()
     policy = BCQPolicy(actor, critic, vae, num_samples=n)
     td = TensorDict({"psi": torch.randn(6, S)}, [6])

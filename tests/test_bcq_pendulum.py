@@ -4,7 +4,9 @@ The behavior policy is a good energy-based swing-up + PD balance controller (abo
 that acts only 30% of the time; otherwise it applies a uniform random torque in [-2, 2]. Behavior
 cloning (MSE regression) learns the conditional mean, ~0.3 x the good torque, which cannot swing
 the pendulum up (about -860). BCQ's VAE covers the good action and its critic picks it, so BCQ
-returns far more. About 20 s on 2 cores (one torch thread: the networks are small).
+returns far more, and its trained perturbation raises Q1 over the decoded actions (the actor's
+objective, which the returns alone do not check). About 20 s on 2 cores (one torch thread: the
+networks are small).
 """
 from __future__ import annotations
 
@@ -75,6 +77,15 @@ def average_return(env, act, episodes=5, seed=1000) -> float:
     return float(np.mean(total))
 
 
+def perturbation_gain(nets, states: torch.Tensor, samples: int = 10, seed: int = 0) -> torch.Tensor:
+    """Per decoded action: Q1(s, xi(s, D(s, z))) - Q1(s, D(s, z)), z from the clipped prior."""
+    g = torch.Generator().manual_seed(seed)
+    rep = states.repeat_interleave(samples, 0)
+    with torch.no_grad():
+        decoded = nets.vae.decode(rep, nets.vae.sample_prior((rep.shape[0],), generator=g))
+        return (nets.qvalue.q1(rep, nets.actor(rep, decoded)) - nets.qvalue.q1(rep, decoded)).squeeze(-1)
+
+
 def test_bcq_beats_behavior_cloning_on_noisy_pendulum_data():
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -112,9 +123,15 @@ def test_bcq_beats_behavior_cloning_on_noisy_pendulum_data():
             bcq_return = average_return(env, lambda o: float(policy.select_action(to_t(o)[None])[0, 0]))
             bc_return = average_return(env, lambda o: float(2.0 * torch.tanh(bc(to_t(o)))[0]))
         behavior_return = float(data["next", "reward"].sum()) * 10.0 / EPISODES
+        gain = perturbation_gain(nets, data["psi"])
         env.close()
     finally:
         torch.set_num_threads(threads)
     # measured: BCQ about -200 to -300, BC about -900, behavior about -760, good controller -160
     assert bcq_return > bc_return + 300.0, (bcq_return, bc_return)
     assert bcq_return > behavior_return + 200.0, (bcq_return, behavior_return)
+    # the trained perturbation xi raises Q1 over the VAE's decoded actions (its objective);
+    # measured: mean gain +0.0099 (Q of reward / 10), positive for 86% of the decoded actions;
+    # with the actor loss's sign flipped -0.011 and 12% (while both return checks above still pass)
+    assert float(gain.mean()) > 0.0, float(gain.mean())
+    assert float((gain > 0).float().mean()) > 0.7, float((gain > 0).float().mean())

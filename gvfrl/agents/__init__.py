@@ -3,10 +3,13 @@ from .bcq_networks import (
     ActionBox,
     BCQNetworks,
     BCQPerturbation,
+    BCQTensorDictModules,
     BCQTwinCritic,
     BCQVAE,
+    JACKAL_ACTION_BOX,
     JACKAL_ACTION_HIGH,
     JACKAL_ACTION_LOW,
+    TwinCriticColumns,
     make_bcq_networks,
 )
 from .bcq_policy import BCQPolicy
@@ -16,9 +19,12 @@ __all__ = [
     "BCQNetworks",
     "BCQPerturbation",
     "BCQPolicy",
+    "BCQTensorDictModules",
     "BCQTwinCritic",
     "BCQVAE",
+    "JACKAL_ACTION_BOX",
     "JACKAL_ACTION_HIGH",
     "JACKAL_ACTION_LOW",
+    "TwinCriticColumns",
     "make_bcq_networks",
 ]

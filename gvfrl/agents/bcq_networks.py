@@ -2,7 +2,8 @@
 
 Three plain ``nn.Module`` s, all fed a state vector (``psi`` for GVF-BCQ, the shared image
 feature vector for E2E-BCQ) and working on actions inside a box ``[low, high]`` (Jackal:
-steering in rad ``[-pi/2, pi/2]``, target speed in m/s ``[0.1, 0.6]``):
+steering in rad ``[-pi/2, pi/2]``, target speed in m/s ``[0.1, 0.6]``, the named constant
+:data:`JACKAL_ACTION_BOX`; :func:`make_bcq_networks` has no default box):
 
 - :class:`BCQVAE`: the conditional VAE (generative model of the behavior policy),
 - :class:`BCQPerturbation`: the perturbation actor xi(s, a),
@@ -15,8 +16,13 @@ module would return its mode instead of a sample.
 The paper appendix (Figs. 12, 13) gives fully connected networks, hidden 256, ReLU, latent
 dimension 4, actions clipped to the box. Choices where the paper is silent (constructor
 arguments): two hidden layers per network (as the reference code), the tanh-affine map of the
-decoder output into the box, the perturbation bound ``phi * (high - low) / 2`` (the reference's
-``phi * max_action`` for a symmetric box), latent clip 0.5 when sampling without the encoder.
+decoder output into the box, the perturbation bound ``action_flexibility * (high - low) / 2``
+(the reference's ``phi * max_action`` for a symmetric box; d3rlpy's name), latent clip 0.5 when
+sampling without the encoder, the VAE's actions normalised to [-1, 1] (``normalize_actions``).
+
+:meth:`BCQNetworks.tensordict_modules` gives the three networks as ``TensorDictModule`` s with
+in/out keys; :class:`~gvfrl.objectives.BCQLoss` takes those and reads its state and action keys
+from them.
 """
 from __future__ import annotations
 
@@ -26,6 +32,8 @@ from typing import Sequence
 import math
 
 import torch
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
 from torch import nn
 
 from ..modules.networks import mlp_no_grad
@@ -36,7 +44,10 @@ __all__ = [
     "BCQPerturbation",
     "BCQTwinCritic",
     "BCQNetworks",
+    "BCQTensorDictModules",
+    "TwinCriticColumns",
     "make_bcq_networks",
+    "JACKAL_ACTION_BOX",
     "JACKAL_ACTION_LOW",
     "JACKAL_ACTION_HIGH",
 ]
@@ -44,6 +55,19 @@ __all__ = [
 #: Jackal action box of the paper appendix: [steer (rad), target speed (m/s)].
 JACKAL_ACTION_LOW = (-math.pi / 2, 0.1)
 JACKAL_ACTION_HIGH = (math.pi / 2, 0.6)
+#: ``(low, high)``: ``make_bcq_networks(11, *JACKAL_ACTION_BOX)``.
+JACKAL_ACTION_BOX = (JACKAL_ACTION_LOW, JACKAL_ACTION_HIGH)
+
+
+def reject_renamed(where: str, legacy: dict) -> None:
+    """Raise on leftover keywords; ``phi`` (BCQ's perturbation range) was renamed ``action_flexibility``."""
+    if "phi" in legacy:
+        raise TypeError(
+            f"{where}: 'phi' was renamed 'action_flexibility' (the perturbation range as a fraction "
+            f"of the half range); pass action_flexibility={legacy['phi']!r}"
+        )
+    if legacy:
+        raise TypeError(f"{where}: unexpected keyword argument(s) {sorted(legacy)}")
 
 
 def _as_bound(value, name: str) -> torch.Tensor:
@@ -88,6 +112,16 @@ class ActionBox(nn.Module):
         """Clamp an action into the box."""
         return torch.clamp(action, self.low, self.high)
 
+    def normalize(self, action: torch.Tensor) -> torch.Tensor:
+        """Map the box affinely onto ``[-1, 1]`` per dimension: ``(a - centre) / half_range``."""
+        return (action - self.centre) / self.half_range
+
+    def spec(self):
+        """The box as a TorchRL ``Bounded`` spec of shape ``(action_dim,)``, float32."""
+        from torchrl.data import Bounded
+
+        return Bounded(self.low, self.high, shape=self.low.shape, dtype=torch.float32, device=self.low.device)
+
 
 def _mlp(in_dim: int, out_dim: int, hidden: int, depth: int = 2) -> nn.Sequential:
     layers: list[nn.Module] = []
@@ -131,6 +165,12 @@ class BCQVAE(nn.Module):
         hidden: hidden width (paper: 256).
         log_std_bounds: clamp of the encoder's log-std (reference: (-4, 15)).
         latent_clip: |z| bound when sampling the prior without the encoder (reference: 0.5).
+        normalize_actions: feed the encoder ``box.normalize(a)`` (in [-1, 1]) and measure the
+            reconstruction error (:meth:`reconstruction_error`) in those units, as d3rlpy does,
+            so that ``kl_weight`` means the same for every box (default True). ``False``: raw
+            action units, as the reference code and the paper's Jackal runs. The decoder's map
+            into the box is the same either way, so a decoder trained in one mode decodes the
+            same actions when loaded in the other. Not saved in the state dict.
     """
 
     def __init__(
@@ -143,9 +183,11 @@ class BCQVAE(nn.Module):
         hidden: int = 256,
         log_std_bounds: tuple[float, float] = (-4.0, 15.0),
         latent_clip: float = 0.5,
+        normalize_actions: bool = True,
     ) -> None:
         super().__init__()
         self.box = ActionBox(action_low, action_high)
+        self.normalize_actions = bool(normalize_actions)
         a = self.box.action_dim
         if state_dim <= 0 or latent_dim <= 0 or hidden <= 0:
             raise ValueError(
@@ -161,13 +203,43 @@ class BCQVAE(nn.Module):
 
     def encode(self, state: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Posterior parameters ``(mean, log_std)``, log-std clamped to ``log_std_bounds``."""
+        if self.normalize_actions:
+            action = self.box.normalize(action)
         mean, log_std = self.encoder(torch.cat([state, action], -1)).chunk(2, -1)
         return mean, log_std.clamp(*self.log_std_bounds)
 
-    def sample_prior(self, batch_shape: Sequence[int], device=None, dtype=None) -> torch.Tensor:
+    def reconstruction_error(self, reconstruction: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Squared error averaged over the action dimensions, shape ``(*batch,)``.
+
+        In ``[-1, 1]`` units (``mean(((recon - a) / half_range) ** 2)``) when
+        ``normalize_actions``, else in the action's own units (Jackal: rad^2 and (m/s)^2 mixed).
+        """
+        err = reconstruction - action
+        if self.normalize_actions:
+            err = err / self.box.half_range
+        return err.pow(2).mean(-1)
+
+    def sample_prior(
+        self, batch_shape: Sequence[int], device=None, dtype=None, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """z ~ N(0, 1) clipped to ``[-latent_clip, latent_clip]``, shape ``(*batch_shape, latent_dim)``."""
-        z = torch.randn(*batch_shape, self.latent_dim, device=device, dtype=dtype)
+        z = torch.randn(*batch_shape, self.latent_dim, device=device, dtype=dtype, generator=generator)
         return z.clamp_(-self.latent_clip, self.latent_clip)
+
+    def fixed_latents(self, n: int) -> torch.Tensor:
+        """``n`` fixed latents for deterministic action choice, shape ``(n, latent_dim)``.
+
+        Row 0 is the prior's mode z = 0; the others are a scrambled Sobol sequence (seed 0)
+        mapped through the normal quantile function and clipped as :meth:`sample_prior`, so they
+        spread over the same clipped prior. Same values on every call and every machine.
+        """
+        if n < 1:
+            raise ValueError(f"BCQVAE.fixed_latents: n must be >= 1, got {n}")
+        z = torch.zeros(n, self.latent_dim, dtype=torch.float64)
+        if n > 1:
+            u = torch.quasirandom.SobolEngine(self.latent_dim, scramble=True, seed=0).draw(n - 1, dtype=torch.float64)
+            z[1:] = torch.distributions.Normal(0.0, 1.0).icdf(u.clamp(1e-6, 1 - 1e-6))
+        return z.clamp_(-self.latent_clip, self.latent_clip).to(self.box.low)
 
     def decode(self, state: torch.Tensor, z: torch.Tensor | None = None) -> torch.Tensor:
         """Decode an action in the box; without ``z`` the clipped prior is sampled."""
@@ -175,12 +247,14 @@ class BCQVAE(nn.Module):
             z = self.sample_prior(state.shape[:-1], device=state.device, dtype=state.dtype)
         return self.box.squash(self.decoder(torch.cat([state, z], -1)))
 
-    def decode_repeated(self, state: torch.Tensor, n: int) -> torch.Tensor:
-        """``n`` prior samples per state, ``(B, S) -> (B * n, A)``, rows grouped per state.
+    def decode_repeated(self, state: torch.Tensor, n: int, z: torch.Tensor | None = None) -> torch.Tensor:
+        """``n`` decoded actions per state, ``(B, S) -> (B * n, A)``, rows grouped per state.
 
-        Equal to ``decode(state.repeat_interleave(n, 0))`` without repeating the state.
+        Equal to ``decode(state.repeat_interleave(n, 0), z)`` without repeating the state; ``z``
+        ``(B * n, latent_dim)`` in the same row order, sampled from the clipped prior when absent.
         """
-        z = self.sample_prior((state.shape[0] * n,), device=state.device, dtype=state.dtype)
+        if z is None:
+            z = self.sample_prior((state.shape[0] * n,), device=state.device, dtype=state.dtype)
         return self.box.squash(_mlp_repeated(self.decoder, state, z, n))
 
     def forward(
@@ -193,24 +267,29 @@ class BCQVAE(nn.Module):
 
 
 class BCQPerturbation(nn.Module):
-    """Perturbation actor xi: ``clamp(a + phi * half_range * tanh(MLP(s, a)), low, high)``.
+    """Perturbation actor xi: ``clamp(a + action_flexibility * half_range * tanh(MLP(s, a)), low, high)``.
 
     Args:
         state_dim: size of the state vector.
         action_low, action_high: the action box.
-        phi: perturbation bound as a fraction of the half range (reference: 0.05).
+        action_flexibility: perturbation bound as a fraction of the half range (the paper's and
+            reference code's ``phi``, d3rlpy's ``action_flexibility``; reference: 0.05).
         hidden: hidden width (paper: 256).
     """
 
-    def __init__(self, state_dim: int, action_low, action_high, *, phi: float = 0.05, hidden: int = 256) -> None:
+    def __init__(
+        self, state_dim: int, action_low, action_high, *, action_flexibility: float = 0.05, hidden: int = 256,
+        **legacy,
+    ) -> None:
+        reject_renamed("BCQPerturbation", legacy)
         super().__init__()
         self.box = ActionBox(action_low, action_high)
-        if not phi >= 0:
-            raise ValueError(f"BCQPerturbation: phi must be >= 0, got {phi}")
-        self.phi = float(phi)
+        if not action_flexibility >= 0:
+            raise ValueError(f"BCQPerturbation: action_flexibility must be >= 0, got {action_flexibility}")
+        self.action_flexibility = float(action_flexibility)
         self.state_dim, self.action_dim = state_dim, self.box.action_dim
         self.net = _mlp(state_dim + self.action_dim, self.action_dim, hidden)
-        self.register_buffer("max_perturbation", self.phi * self.box.half_range)
+        self.register_buffer("max_perturbation", self.action_flexibility * self.box.half_range)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Perturbed action, inside the box."""
@@ -265,6 +344,31 @@ class BCQTwinCritic(nn.Module):
         return _mlp_repeated(self.members[0], state, action, n)
 
 
+class TwinCriticColumns(nn.Module):
+    """TensorDict view of :class:`BCQTwinCritic`: ``(state, action) -> (*batch, num_qvalue_nets)``.
+
+    Column k is Q_k (column 0 is Q1), so the values fit a tensordict of batch ``*batch``.
+    :class:`~gvfrl.objectives.BCQLoss` and :class:`~gvfrl.agents.BCQPolicy` unwrap it to the
+    critic (``bcq_network``).
+    """
+
+    def __init__(self, critic: nn.Module) -> None:
+        super().__init__()
+        self.bcq_network = critic
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.bcq_network(state, action).squeeze(-1).movedim(0, -1)
+
+
+@dataclass
+class BCQTensorDictModules:
+    """The BCQ networks as ``TensorDictModule`` s (see :meth:`BCQNetworks.tensordict_modules`)."""
+
+    actor: TensorDictModule
+    qvalue: TensorDictModule
+    vae: TensorDictModule
+
+
 @dataclass
 class BCQNetworks:
     """The three BCQ networks built by :func:`make_bcq_networks`."""
@@ -273,27 +377,81 @@ class BCQNetworks:
     qvalue: BCQTwinCritic
     vae: BCQVAE
 
+    @property
+    def box(self) -> ActionBox:
+        """The action box the networks were built for (``box.low``, ``box.high``, ``box.spec()``)."""
+        return self.actor.box
+
+    def tensordict_modules(
+        self, state_key: NestedKey = "observation", action_key: NestedKey = "action"
+    ) -> BCQTensorDictModules:
+        """The networks as ``TensorDictModule`` s reading ``state_key`` and ``action_key``.
+
+        - actor: writes ``"perturbed_action"`` = xi(s, a), shape ``(*batch, A)``;
+        - qvalue: writes ``"state_action_value"``, shape ``(*batch, num_qvalue_nets)`` (column 0 = Q1);
+        - vae: writes ``("vae", "reconstruction")``, ``("vae", "mean")``, ``("vae", "log_std")``.
+
+        They share their parameters with ``self``. Passed to :class:`~gvfrl.objectives.BCQLoss`,
+        they set its ``state`` and ``action`` keys.
+        """
+        keys = [state_key, action_key]
+        return BCQTensorDictModules(
+            actor=TensorDictModule(self.actor, in_keys=keys, out_keys=["perturbed_action"]),
+            qvalue=TensorDictModule(TwinCriticColumns(self.qvalue), in_keys=keys, out_keys=["state_action_value"]),
+            vae=TensorDictModule(
+                self.vae, in_keys=keys, out_keys=[("vae", "reconstruction"), ("vae", "mean"), ("vae", "log_std")]
+            ),
+        )
+
+
+def _box_from(action_low, action_high, action_spec) -> tuple[torch.Tensor, torch.Tensor]:
+    if action_spec is not None:
+        if action_low is not None or action_high is not None:
+            raise ValueError("make_bcq_networks: pass either action_low/action_high or action_spec, not both")
+        space = getattr(action_spec, "space", None)
+        if space is None or not hasattr(space, "low") or not hasattr(space, "high"):
+            raise TypeError(
+                f"make_bcq_networks: action_spec must be a bounded TorchRL spec (Bounded), got {type(action_spec).__name__}"
+            )
+        return space.low.flatten().float().cpu(), space.high.flatten().float().cpu()
+    if action_low is None or action_high is None:
+        raise ValueError(
+            "make_bcq_networks: no action box: pass action_low and action_high (in the action's units; "
+            "the paper's Jackal box is gvfrl.agents.JACKAL_ACTION_BOX) or action_spec=env.action_spec"
+        )
+    return action_low, action_high
+
 
 def make_bcq_networks(
     state_dim: int,
-    action_low=JACKAL_ACTION_LOW,
-    action_high=JACKAL_ACTION_HIGH,
+    action_low=None,
+    action_high=None,
     hidden: int = 256,
     latent_dim: int = 4,
     *,
-    phi: float = 0.05,
+    action_spec=None,
+    action_flexibility: float = 0.05,
+    normalize_actions: bool = True,
     latent_clip: float = 0.5,
     num_qvalue_nets: int = 2,
     device: torch.device | str | None = None,
+    **legacy,
 ) -> BCQNetworks:
     """Build the BCQ actor (perturbation), twin critics and VAE for a ``state_dim`` state.
 
-    Defaults follow the paper appendix (hidden 256, latent 4, Jackal box) and the reference
-    code (phi 0.05, latent clip 0.5, two critics).
+    The action box is required: ``action_low, action_high`` (per-dimension, in the action's
+    units; Jackal: ``*JACKAL_ACTION_BOX``) or ``action_spec`` (a TorchRL ``Bounded`` spec,
+    e.g. ``env.action_spec``). Defaults follow the paper appendix (hidden 256, latent 4) and
+    the reference code (``action_flexibility`` 0.05, latent clip 0.5, two critics);
+    ``normalize_actions`` (default True) is :class:`BCQVAE`'s: pass False for the paper's
+    raw-unit VAE loss (the Jackal pipeline does).
     """
+    reject_renamed("make_bcq_networks", legacy)
     if state_dim <= 0:
         raise ValueError(f"make_bcq_networks: state_dim must be positive, got {state_dim}")
-    actor = BCQPerturbation(state_dim, action_low, action_high, phi=phi, hidden=hidden)
+    action_low, action_high = _box_from(action_low, action_high, action_spec)
+    actor = BCQPerturbation(state_dim, action_low, action_high, action_flexibility=action_flexibility, hidden=hidden)
     qvalue = BCQTwinCritic(state_dim, actor.action_dim, hidden=hidden, num_qvalue_nets=num_qvalue_nets)
-    vae = BCQVAE(state_dim, action_low, action_high, latent_dim=latent_dim, hidden=hidden, latent_clip=latent_clip)
+    vae = BCQVAE(state_dim, action_low, action_high, latent_dim=latent_dim, hidden=hidden, latent_clip=latent_clip,
+                 normalize_actions=normalize_actions)
     return BCQNetworks(actor.to(device), qvalue.to(device), vae.to(device))

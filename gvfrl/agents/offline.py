@@ -192,7 +192,8 @@ class BCQTrainer:
         low = torch.tensor(config.action_low, dtype=torch.float32)
         high = torch.tensor(config.action_high, dtype=torch.float32)
         self.nets = make_bcq_networks(state_dim, low, high, hidden=config.hidden,
-                                      latent_dim=config.latent_dim, phi=config.phi)
+                                      latent_dim=config.latent_dim, action_flexibility=config.phi,
+                                      normalize_actions=False)
         self.feature_extractor = feature_extractor
         self.state_key = "psi" if feature_extractor is None else "features"
         self.loss = BCQLoss(self.nets.actor, self.nets.qvalue, self.nets.vae, bounds=(low, high),
@@ -317,7 +318,7 @@ def load_policy(path, num_samples: int | None = None):
     else:
         raise ValueError(f"{path}: unknown policy kind {st['kind']!r}")
     nets = make_bcq_networks(state_dim, low, high, hidden=cfg.hidden, latent_dim=cfg.latent_dim,
-                             phi=cfg.phi)
+                             action_flexibility=cfg.phi, normalize_actions=False)
     nets.actor.load_state_dict(st["actor"])
     nets.qvalue.load_state_dict(st["qvalue"])
     nets.vae.load_state_dict(st["vae"])

@@ -6,6 +6,8 @@ One update on a batch of transitions (s, a, r, s', terminated):
 
 - VAE: ``loss_vae = MSE(D(s, z), a) + kl_weight * KL(N(mu, sigma) || N(0, 1))`` with
   ``z = mu + sigma * eps``; both terms are averaged over their dimensions, as the reference code.
+  The MSE is the VAE's ``reconstruction_error`` when it has one (``BCQVAE``: in [-1, 1] units
+  when ``normalize_actions``), else in raw action units.
 - Critic target: repeat s' ``num_action_samples`` times, decode actions from the clipped prior
   (online VAE: BCQ keeps no VAE target), perturb them with the *target* actor, evaluate the
   *target* critics, mix ``lmbda * min + (1 - lmbda) * max`` over the critics, take the max over
@@ -28,6 +30,12 @@ actor and the critics. Which terms train it is ``extractor_losses`` (default ``(
 shape the representation to fool the critic). The next state's features are computed by the
 same online extractor without gradient (a choice: no target extractor). When no term trains
 the extractor, s and s' go through it in one forward pass.
+
+One place for the keys and the box: networks given as ``TensorDictModule`` s (e.g.
+``BCQNetworks.tensordict_modules``) set the ``state`` and ``action`` keys from their in_keys, an
+extractor with one out_key sets the ``state`` key, the action box is the networks' own
+(:attr:`BCQLoss.action_box`), and :meth:`BCQLoss.policy` builds the deployable policy with all of
+them.
 """
 from __future__ import annotations
 
@@ -51,15 +59,37 @@ _EXTRACTOR_LOSSES = ("vae", "qvalue", "actor")
 
 
 def _unwrap(module: nn.Module, name: str, required: tuple[str, ...]) -> nn.Module:
-    """Return the tensor-level module (a TensorDictModule's ``.module``) and check its interface."""
+    """Return the tensor-level module and check its interface.
+
+    A TensorDictModule gives its ``.module``; an adapter exposing ``bcq_network`` (e.g.
+    ``gvfrl.agents.TwinCriticColumns``) gives that network.
+    """
     if isinstance(module, TensorDictModule):
         module = module.module
+    inner = getattr(module, "bcq_network", None)
+    if isinstance(inner, nn.Module):
+        module = inner
     if not isinstance(module, nn.Module):
         raise TypeError(f"BCQLoss: {name} must be an nn.Module, got {type(module).__name__}")
     for attr in required:
         if not callable(getattr(module, attr, None)):
             raise TypeError(f"BCQLoss: {name} ({type(module).__name__}) has no method '{attr}'")
     return module
+
+
+def _keys_from_modules(named: dict[str, nn.Module]) -> dict[str, NestedKey]:
+    """``{"state": ..., "action": ...}`` from the in_keys ``[state, action]`` of TensorDictModule networks."""
+    found = {name: list(m.in_keys) for name, m in named.items() if isinstance(m, TensorDictModule)}
+    if not found:
+        return {}
+    for name, keys in found.items():
+        if len(keys) != 2:
+            raise ValueError(f"BCQLoss: {name} as a TensorDictModule must read [state, action], got in_keys {keys}")
+    distinct = {tuple(map(str, keys)) for keys in found.values()}
+    if len(distinct) > 1:
+        raise ValueError(f"BCQLoss: the networks' in_keys disagree: {found}")
+    state, action = next(iter(found.values()))
+    return {"state": state, "action": action}
 
 
 class BCQLoss(LossModule):
@@ -72,18 +102,29 @@ class BCQLoss(LossModule):
             (e.g. :class:`gvfrl.agents.BCQTwinCritic`); member 0 is Q1.
         vae_network (nn.Module): conditional VAE with ``forward(state, action) -> (recon, mean,
             log_std)`` and ``decode(state) -> action`` sampling the clipped prior (e.g.
-            :class:`gvfrl.agents.BCQVAE`). A ``TensorDictModule`` wrapping any of these is unwrapped.
+            :class:`gvfrl.agents.BCQVAE`). A ``TensorDictModule`` wrapping any of these is
+            unwrapped, and its in_keys ``[state, action]`` become the loss's ``state`` and
+            ``action`` keys (the three must agree).
 
     Keyword Args:
         bounds (tuple of tensors, optional): action box ``(low, high)`` (Jackal: ``([-pi/2, 0.1],
-            [pi/2, 0.6])``, rad and m/s). Checked against the networks' own boxes when they have one.
+            [pi/2, 0.6])``, rad and m/s). Only a check: the box is the networks' own
+            (:attr:`action_box`); a different ``bounds`` raises.
         feature_extractor (TensorDictModuleBase, optional): shared extractor for E2E-BCQ, reading
             raw observation keys and writing the ``state`` key; applied to s and ("next", s).
+            With exactly one out_key, that key becomes the ``state`` key.
         extractor_losses (tuple of str): the terms whose gradients train the extractor, a subset
             of ``("vae", "qvalue", "actor")``. Default ``("vae", "qvalue")`` (a choice).
         num_action_samples (int): decoded next actions per transition in the target (reference 10).
         lmbda (float): weight of the critics' min in the target mix (reference 0.75).
-        kl_weight (float): weight of the KL term of the VAE loss (paper 0.5).
+        kl_weight (float): weight of the KL term of the VAE loss (paper 0.5). It is relative to
+            the VAE's reconstruction error, so its meaning depends on the action units: with
+            ``BCQVAE(normalize_actions=True)`` (the default of ``make_bcq_networks``) the error is
+            in [-1, 1] units and one value fits every box (d3rlpy's convention). In raw units
+            (``normalize_actions=False``, the paper's Jackal runs) the error of dimension d is
+            ``half_range_d ** 2`` times its normalised error, so a raw-unit weight ``w_raw``
+            corresponds to ``w_raw / mean_d(half_range_d ** 2)`` in normalised units (exact when
+            every dimension has the same half range; Jackal: 0.5 raw ~ 0.395 normalised).
         loss_function (str): critic regression loss, ``"l2"`` (reference), ``"l1"`` or ``"smooth_l1"``.
         delay_actor, delay_qvalue (bool): keep target copies of actor / critics (default True).
         reduction (str): ``"mean"`` (default), ``"sum"`` or ``"none"`` (per-transition losses).
@@ -203,6 +244,9 @@ class BCQLoss(LossModule):
         self.delay_actor, self.delay_qvalue = delay_actor, delay_qvalue
         self._in_keys = None
 
+        keys_from_modules = _keys_from_modules(
+            {"actor_network": actor_network, "qvalue_network": qvalue_network, "vae_network": vae_network}
+        )
         actor_network = _unwrap(actor_network, "actor_network", ())
         qvalue_network = _unwrap(qvalue_network, "qvalue_network", ())
         vae_network = _unwrap(vae_network, "vae_network", ("decode",))
@@ -218,10 +262,50 @@ class BCQLoss(LossModule):
                     "BCQLoss: feature_extractor must be a TensorDictModule writing the state key, "
                     f"got {type(feature_extractor).__name__}"
                 )
+            out_keys = list(getattr(feature_extractor, "out_keys", []))
+            if len(out_keys) == 1:
+                if "state" in keys_from_modules and str(keys_from_modules["state"]) != str(out_keys[0]):
+                    raise ValueError(
+                        f"BCQLoss: the feature_extractor writes {out_keys[0]!r} but the networks read "
+                        f"the state key {keys_from_modules['state']!r}"
+                    )
+                keys_from_modules.setdefault("state", out_keys[0])
         self.register_buffer("gamma", torch.tensor(0.99))
+        if keys_from_modules:
+            self.set_keys(**keys_from_modules)
 
     # ------------------------------------------------------------------ configuration
+    @property
+    def action_box(self) -> nn.Module | None:
+        """The networks' action box (``low``, ``high``, ``spec()``): the actor's, else the VAE's; None if neither has one."""
+        for net in (self.actor_network, self.vae_network):
+            box = getattr(net, "box", None)
+            if box is not None:
+                return box
+        return None
+
+    def policy(self, num_samples: int | None = None, **kwargs):
+        """The deployable :class:`gvfrl.agents.BCQPolicy` on this loss's online networks.
+
+        It reads this loss's ``state`` key (or runs its feature extractor), writes its ``action``
+        key, and its spec is the networks' action box. ``num_samples`` defaults to
+        ``num_action_samples``; other keywords go to :class:`~gvfrl.agents.BCQPolicy`
+        (e.g. ``generator``). The policy shares the parameters: build it once, it follows training.
+        """
+        from ..agents.bcq_policy import BCQPolicy
+
+        return BCQPolicy.from_loss(self, num_samples=num_samples, **kwargs)
+
     def _check_bounds(self, bounds, actor: nn.Module, vae: nn.Module) -> None:
+        boxes = [(name, getattr(net, "box", None)) for name, net in (("actor_network", actor), ("vae_network", vae))]
+        boxes = [(name, box) for name, box in boxes if box is not None]
+        if len(boxes) == 2:
+            (_, a), (_, v) = boxes
+            if a.low.shape != v.low.shape or not (torch.equal(a.low, v.low) and torch.equal(a.high, v.high)):
+                raise ValueError(
+                    f"BCQLoss: the actor_network box {a.low.tolist()}..{a.high.tolist()} differs from the "
+                    f"vae_network box {v.low.tolist()}..{v.high.tolist()}"
+                )
         if bounds is None:
             return
         low, high = (torch.as_tensor(b, dtype=torch.float32).flatten() for b in bounds)
@@ -399,7 +483,8 @@ class BCQLoss(LossModule):
         state = self._state_for(state, "vae")
         action = self._get(tensordict, self.tensor_keys.action)
         recon, mean, log_std = (x.float() for x in self.vae_network(state, action))
-        recon_err = (recon - action).pow(2).mean(-1)
+        error_fn = getattr(self.vae_network, "reconstruction_error", None)
+        recon_err = error_fn(recon, action) if callable(error_fn) else (recon - action).pow(2).mean(-1)
         kl = 0.5 * (mean.pow(2) + (2 * log_std).exp() - 1.0 - 2 * log_std).mean(-1)
         loss = recon_err + self.kl_weight * kl
         weights = self._maybe_get_priority_weight(tensordict)
