@@ -173,17 +173,31 @@ def test_no_target_updater_warns():
 
 
 # ---------------------------------------------------------------- keys, reduction, state dict
-def test_set_keys_renaming():
+def test_set_keys_renaming_gives_the_same_losses_as_the_default_keys():
+    """Every renamed key is read where the default one was: same losses, same priorities."""
+    td = make_data()
+    ref_loss, _ = make_loss()
+    torch.manual_seed(2)
+    ref = ref_loss(td.clone())
+    ref_prio = td.clone()
+    torch.manual_seed(2)
+    ref_loss(ref_prio)
+
     loss, _ = make_loss()
-    SoftUpdate(loss, tau=0.005)
     loss.set_keys(state="obs", action="act", reward="rew", terminated="term", priority="prio")
-    td = make_data(state_key="obs")
-    td.rename_key_("action", "act")
-    td.rename_key_(("next", "reward"), ("next", "rew"))
-    td.rename_key_(("next", "terminated"), ("next", "term"))
-    out = loss(td)
-    assert "prio" in td.keys() and torch.isfinite(out["loss_qvalue"])
-    assert set(loss.in_keys) >= {"obs", ("next", "obs"), "act", ("next", "rew"), ("next", "term")}
+    renamed = td.clone()
+    renamed.rename_key_("psi", "obs")
+    renamed.rename_key_(("next", "psi"), ("next", "obs"))
+    renamed.rename_key_("action", "act")
+    renamed.rename_key_(("next", "reward"), ("next", "rew"))
+    renamed.rename_key_(("next", "terminated"), ("next", "term"))
+    torch.manual_seed(2)
+    out = loss(renamed)
+    for key in ref.keys():
+        torch.testing.assert_close(out[key], ref[key], rtol=0, atol=0, msg=key)
+    torch.testing.assert_close(renamed["prio"], ref_prio["td_error"], rtol=0, atol=0)
+    assert "td_error" not in renamed.keys()
+    assert set(loss.in_keys) == {"obs", ("next", "obs"), "act", ("next", "rew"), ("next", "term")}
     with pytest.raises(ValueError, match="not an accepted"):
         loss.set_keys(nonsense="x")
 
@@ -329,6 +343,51 @@ def test_lmbda_one_is_clipped_double_q_and_zero_is_max():
     q = LinearTwin()(s2, s2[:, :2] + StubVAE(1).offsets[0]).squeeze(-1).detach()
     torch.testing.assert_close(values[1.0], q.min(0).values)
     torch.testing.assert_close(values[0.0], q.max(0).values)
+
+
+class StubPerturbation(nn.Module):
+    """xi(s, a) = a + 0.1 * tanh(s @ W), W fixed (3 x 2)."""
+
+    def __init__(self):
+        super().__init__()
+        self.w = nn.Parameter(torch.tensor([[0.5, -1.0], [2.0, 0.3], [-0.7, 1.5]]))
+
+    def forward(self, state, action):
+        return action + 0.1 * torch.tanh(state @ self.w)
+
+
+def test_actor_loss_matches_hand_computation():
+    """loss_actor = -mean_i Q1(s_i, xi(s_i, D(s_i, z_i))), computed with python floats."""
+    n = 3
+    loss = BCQLoss(StubPerturbation(), LinearTwin(), StubVAE(n), num_action_samples=n)
+    SoftUpdate(loss, tau=0.005)
+    td = make_data()
+    s = td["psi"]
+    w = [[0.5, -1.0], [2.0, 0.3], [-0.7, 1.5]]
+    c1, d1 = [1.0, -2.0], [0.2, 0.0, -0.1]  # Q1 of LinearTwin
+    offsets = torch.linspace(-0.3, 0.3, n).tolist()
+    q1s = []
+    for i in range(B):
+        si = [float(v) for v in s[i]]
+        decoded = [si[0] + offsets[i % n], si[1] + offsets[i % n]]  # StubVAE.decode on B rows
+        xi = [decoded[k] + 0.1 * math.tanh(sum(si[m] * w[m][k] for m in range(3))) for k in range(2)]
+        q1s.append(sum(c1[k] * xi[k] for k in range(2)) + sum(d1[m] * si[m] for m in range(3)))
+    expected = -sum(q1s) / B
+    value, meta = loss.actor_loss(td)
+    assert float(value.detach()) == pytest.approx(expected, rel=1e-5)
+    assert float(meta["state_action_value_actor"]) == pytest.approx(-expected, rel=1e-5)
+    assert float(loss(td)["loss_actor"].detach()) == pytest.approx(expected, rel=1e-5)
+    # its gradient moves xi's weights to raise Q1: d(-Q1)/dW[m, k] = -mean_i c1[k] * 0.1 * (1 - tanh^2) * s_im
+    value.backward()
+    grad = loss.actor_network_params["w"].grad
+    for m in range(3):
+        for k in range(2):
+            g = 0.0
+            for i in range(B):
+                si = [float(v) for v in s[i]]
+                t = math.tanh(sum(si[j] * w[j][k] for j in range(3)))
+                g -= c1[k] * 0.1 * (1 - t * t) * si[m] / B
+            assert float(grad[m, k]) == pytest.approx(g, rel=1e-4, abs=1e-7)
 
 
 class FixedPosteriorVAE(nn.Module):
