@@ -230,15 +230,19 @@ class BCQVAE(nn.Module):
         """``n`` fixed latents for deterministic action choice, shape ``(n, latent_dim)``.
 
         Row 0 is the prior's mode z = 0; the others are a scrambled Sobol sequence (seed 0)
-        mapped through the normal quantile function and clipped as :meth:`sample_prior`, so they
-        spread over the same clipped prior. Same values on every call and every machine.
+        mapped through the quantile function of N(0, 1) truncated to ``[-latent_clip,
+        latent_clip]``: distinct points of the interval the clipped prior covers, denser near 0
+        (clipping instead would stack many of them on the bounds). Same values on every call and
+        every machine.
         """
         if n < 1:
             raise ValueError(f"BCQVAE.fixed_latents: n must be >= 1, got {n}")
         z = torch.zeros(n, self.latent_dim, dtype=torch.float64)
         if n > 1:
+            normal = torch.distributions.Normal(torch.tensor(0.0, dtype=torch.float64), 1.0)
+            lo = normal.cdf(torch.tensor(-self.latent_clip, dtype=torch.float64))
             u = torch.quasirandom.SobolEngine(self.latent_dim, scramble=True, seed=0).draw(n - 1, dtype=torch.float64)
-            z[1:] = torch.distributions.Normal(0.0, 1.0).icdf(u.clamp(1e-6, 1 - 1e-6))
+            z[1:] = normal.icdf(lo + u * (1.0 - 2.0 * lo))
         return z.clamp_(-self.latent_clip, self.latent_clip).to(self.box.low)
 
     def decode(self, state: torch.Tensor, z: torch.Tensor | None = None) -> torch.Tensor:
@@ -408,12 +412,13 @@ def _box_from(action_low, action_high, action_spec) -> tuple[torch.Tensor, torch
     if action_spec is not None:
         if action_low is not None or action_high is not None:
             raise ValueError("make_bcq_networks: pass either action_low/action_high or action_spec, not both")
-        space = getattr(action_spec, "space", None)
-        if space is None or not hasattr(space, "low") or not hasattr(space, "high"):
+        from torchrl.data import Bounded
+
+        if not isinstance(action_spec, Bounded):
             raise TypeError(
                 f"make_bcq_networks: action_spec must be a bounded TorchRL spec (Bounded), got {type(action_spec).__name__}"
             )
-        return space.low.flatten().float().cpu(), space.high.flatten().float().cpu()
+        return action_spec.space.low.flatten().float().cpu(), action_spec.space.high.flatten().float().cpu()
     if action_low is None or action_high is None:
         raise ValueError(
             "make_bcq_networks: no action box: pass action_low and action_high (in the action's units; "
