@@ -154,6 +154,8 @@ def test_tensordict_modules_read_and_write_their_keys():
     for key, ref in (("reconstruction", recon), ("mean", mean), ("log_std", log_std)):
         torch.testing.assert_close(out["vae", key], ref)
     assert set(p.data_ptr() for p in mods.qvalue.parameters()) == set(p.data_ptr() for p in nets.qvalue.parameters())
+    policy = BCQPolicy(mods.actor, mods.qvalue, mods.vae, state_key="obs", action_key="act")
+    assert (policy.actor, policy.qvalue, policy.vae) == (nets.actor, nets.qvalue, nets.vae)
 
 
 def test_loss_takes_its_keys_from_tensordict_modules():
