@@ -52,7 +52,9 @@ class BCQTrainConfig:
     action_flexibility: perturbation range as a fraction of the action half range [ref 0.05,
     the reference's "phi"; d3rlpy's name]; target_update_rate: soft-update rate of the target
     networks [ref 0.005, the reference's "tau"]; action_low/high [paper: steer +-pi/2 rad,
-    speed 0.1..0.6 m/s]; flip [paper]; light: E2E light extractor [choice]; precision: "fp32"
+    speed 0.1..0.6 m/s]; flip [paper]; light: E2E light extractor [choice]; normalize_actions:
+    the VAE sees actions mapped to [-1, 1] (d3rlpy's convention) [choice: False, so that the
+    paper's kl_weight 0.5 keeps its effect on the Jackal's raw units]; precision: "fp32"
     | "bf16" autocast of BCQLoss's no-grad target passes [speed]; log_every, checkpoint_every
     (updates); seed.
     """
@@ -72,6 +74,7 @@ class BCQTrainConfig:
     action_high: list = field(default_factory=lambda: [math.pi / 2, 0.6])
     flip: bool = True
     light: bool = False
+    normalize_actions: bool = False
     precision: str = "fp32"
     log_every: int = 100
     checkpoint_every: int = 10_000
@@ -216,7 +219,8 @@ class BCQTrainer(RunLoop):
         high = torch.tensor(config.action_high, dtype=torch.float32)
         self.nets = make_bcq_networks(state_dim, low, high, hidden=config.hidden,
                                       latent_dim=config.latent_dim,
-                                      action_flexibility=config.action_flexibility, device=self.device)
+                                      action_flexibility=config.action_flexibility,
+                                      normalize_actions=config.normalize_actions, device=self.device)
         self.feature_extractor = None if feature_extractor is None else feature_extractor.to(self.device)
         self.state_key = "psi" if feature_extractor is None else "features"
         self.loss = BCQLoss(self.nets.actor, self.nets.qvalue, self.nets.vae,
@@ -323,7 +327,8 @@ def load_policy(path, num_samples: int | None = None):
     else:
         raise ValueError(f"{path}: unknown policy kind {st['kind']!r}")
     nets = make_bcq_networks(state_dim, low, high, hidden=cfg.hidden, latent_dim=cfg.latent_dim,
-                             action_flexibility=cfg.action_flexibility)
+                             action_flexibility=cfg.action_flexibility,
+                             normalize_actions=cfg.normalize_actions)
     nets.actor.load_state_dict(st["actor"])
     nets.qvalue.load_state_dict(st["qvalue"])
     nets.vae.load_state_dict(st["vae"])
