@@ -175,7 +175,7 @@ def run_pipeline(cfg) -> Path:
     times = {}
     if cfg.preview:
         _stage("preview: a pure-pursuit lap in each world")
-        from .sim.preview import preview_lap
+        from .preview import preview_lap
         for world, road in (("jackal", cfg.eval_roads[0]), ("torcs", "dirt-4")):
             m = preview_lap(world, road, out / "preview")
             print(f"{world}/{road}: reward/s {m['reward_per_s']:.3f}, mean |alpha| "

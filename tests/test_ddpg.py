@@ -16,7 +16,8 @@ from gvfrl.agents.ddpg import OnlineDDPGAgent, OnlineDDPGTrainer, train
 from gvfrl.agents.ddpg_config import DDPGAlgoConfig, check_algo_config
 from gvfrl.agents.ddpg_networks import psi_from_phi
 from gvfrl.agents.ddpg_plots import aggregate, load_runs, plot_lane_traces, plot_multirun
-from gvfrl.agents.online import evaluate, make_ou_exploration, ou_stationary_std
+from gvfrl.agents.online import make_ou_exploration, ou_stationary_std
+from gvfrl.evaluation.torcs import evaluate
 from gvfrl.config import TorcsEnvConfig
 from gvfrl.data.replay import TransitionReplay
 from torchrl.data import Bounded

@@ -29,7 +29,8 @@ from ..data.replay import TransitionReplay
 from ..training import RunLoop, seed_everything
 from .ddpg import NEXT_KEYS, ROOT_KEYS, OnlineDDPGAgent
 from .ddpg_config import check_algo_config
-from .online import EVAL_METRICS, evaluate, make_online_env, unwrapped_envs
+from ..evaluation.torcs import EVAL_METRICS, evaluate
+from .online import make_online_env, unwrapped_envs
 
 __all__ = ["OnlineDDPGTrainer", "train"]
 

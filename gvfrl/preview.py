@@ -1,7 +1,7 @@
 """A pure-pursuit lap of a road, drawn: camera-frame strip, top-down trajectory, lap metrics.
 
 Used by ``python -m gvfrl.pipeline`` as its first stage (a look at both simulated worlds)
-and callable on its own: ``python -m gvfrl.sim.preview`` writes into ``outputs/preview``.
+and callable on its own: ``python -m gvfrl.preview`` writes into ``outputs/preview``.
 """
 
 from __future__ import annotations
@@ -63,8 +63,8 @@ def preview_lap(world: str, road: str, out_dir, speed: float | None = None,
     """Drive one lap of ``road`` with pure pursuit and write ``<world>_<road>_frames.png``,
     ``<world>_<road>_trajectory.png`` and ``<world>_<road>_metrics.json`` into ``out_dir``.
     Returns the lap's metrics (see :func:`gvfrl.evaluation.metrics.run_metrics`)."""
-    from ..envs import JackalLaneEnv, TorcsLikeEnv
-    from ..evaluation.metrics import run_metrics
+    from .envs import JackalLaneEnv, TorcsLikeEnv
+    from .evaluation.metrics import run_metrics
     from .controllers import CarPurePursuit, PurePursuit
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
