@@ -2,13 +2,16 @@
 defaults:
   - train_schema
   - env: jackal
-  - algo: gvf_bcq
+  - algo: ${env}_default   # jackal: gvf_bcq, torcs: gvf_ddpg (conf/algo/<env>_default.yaml)
   - _self_
 
 dataset: outputs/data/demo
 seed: 0
 resume: true
 progress: true
+device: auto        # auto | cpu | cuda | cuda:N (auto: CUDA when present)
+compile: false      # torch.compile of the update step
+cudagraphs: false   # CUDA graphs around the (compiled) update step; CUDA only
 
 hydra:
   run:
