@@ -14,6 +14,7 @@ roads_file: null               # null: the roads.yaml in the bag folders (writte
 roads: []                      # [{pattern: "circle_*", waypoints: wp/circle.csv, crossing: false}]
 workers: 0                     # 0 = min(2, number of bags); one process per bag
 skip_bad_bags: false
+skip_bad_frames: false         # true: corrupt frames / bad pose, action, IMU samples left out, counted
 progress: true
 
 grid:
@@ -32,6 +33,12 @@ image:                         # paper: 1920x1080 -> centre 960x540 -> top 60 of
   factor: 8
   reduce: 0                    # libjpeg decode scale; 0 = largest exact (2 for the paper's crop)
   fast: true
+
+checks:                        # value checks (docs/bags.md, "Integrity")
+  max_pose_speed: 5.0          # m/s between consecutive poses (over max(dt, 1/rate_hz))
+  max_pose_yaw_rate: 10.0      # rad/s, likewise
+  max_abs_action: 10.0         # |steer| (rad) and |speed| (m/s)
+  max_abs_imu: 1000.0          # |IMU field| (rad/s, m/s^2)
 
 hydra:
   output_subdir: null

@@ -23,6 +23,7 @@ __all__ = [
     "BagTopicsConfig",
     "GridConfig",
     "ImageConfig",
+    "ChecksConfig",
     "RoadSpec",
     "ProcessConfig",
     "LocalizationNoiseConfig",
@@ -174,6 +175,26 @@ class ImageConfig:
 
 
 @dataclass
+class ChecksConfig:
+    """Limits of the value checks (docs/bags.md, "Integrity"); a value beyond them is an error,
+    or with ``skip_bad_frames`` a sample left out and counted.
+
+    Args:
+        max_pose_speed: two consecutive poses may be at most ``max_pose_speed * max(dt, 1 /
+            grid.rate_hz)`` apart (m/s) [choice: 5 m/s, 2.5x the Jackal's top speed; the
+            ``1 / rate`` floor keeps localization jitter between close stamps from counting].
+        max_pose_yaw_rate: the same for the yaw change (rad/s) [choice: 10 rad/s].
+        max_abs_action: largest |steer| (rad, or rad/s for Twist commands) and |speed| (m/s).
+        max_abs_imu: largest |value| of an IMU field (rad/s, m/s^2).
+    """
+
+    max_pose_speed: float = 5.0
+    max_pose_yaw_rate: float = 10.0
+    max_abs_action: float = 10.0
+    max_abs_imu: float = 1000.0
+
+
+@dataclass
 class RoadSpec:
     """Which road a bag was driven on.
 
@@ -211,6 +232,11 @@ class ProcessConfig:
             neither, the ``roads.yaml`` of the input folders is used.
         workers: worker processes (one bag each), 0 = min(2, number of bags).
         skip_bad_bags: skip (and report) bags that fail instead of stopping.
+        skip_bad_frames: leave out (and count per bag) a corrupt camera frame's rows like a
+            dropped frame, and a non-finite or out-of-limit pose, action or IMU sample, instead
+            of failing the bag (default: fail; a silently damaged training set is worse than a
+            stopped run).
+        checks: the value checks' limits (:class:`ChecksConfig`).
         progress: show a tqdm progress bar.
     """
 
@@ -224,6 +250,8 @@ class ProcessConfig:
     roads_file: Optional[str] = None
     workers: int = 0
     skip_bad_bags: bool = False
+    skip_bad_frames: bool = False
+    checks: ChecksConfig = field(default_factory=ChecksConfig)
     progress: bool = True
 
 
@@ -376,6 +404,10 @@ def validate_process(cfg: ProcessConfig) -> None:
         raise _err("image.factor", im.factor, "must divide crop_w and crop_h - top")
     if cfg.workers < 0:
         raise _err("workers", cfg.workers, "must be >= 0")
+    for name in ("max_pose_speed", "max_pose_yaw_rate", "max_abs_action", "max_abs_imu"):
+        v = getattr(cfg.checks, name)
+        if not v > 0:
+            raise _err(f"checks.{name}", v, "must be > 0")
     for i, r in enumerate(cfg.roads):
         if r.direction not in ("auto", "forward", "reverse"):
             raise _err(f"roads[{i}].direction", r.direction, "must be auto, forward or reverse")

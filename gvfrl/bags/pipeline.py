@@ -25,7 +25,8 @@ import numpy as np
 
 from .config import ProcessConfig, RoadSpec
 from .errors import BagError
-from .images import decode_compressed, image_msg_to_gray
+from .images import FrameError, decode_compressed, image_msg_to_gray
+from .integrity import check_streams
 from .labels import driving_direction, label_poses, load_roads_file, match_road, road_from_spec
 from .reader import bag_name, iter_frames, read_streams
 from .sync import NoOverlap, synchronize
@@ -100,18 +101,30 @@ class BagPlan:
 
 
 def decode_frame(msg, camera_type: str, cfg) -> np.ndarray:
-    """One camera message -> (rows, cols) uint8 policy image (ValueError on a bad frame)."""
-    if camera_type.endswith("CompressedImage"):
-        return decode_compressed(np.asarray(msg.data, dtype=np.uint8), cfg)
-    return image_msg_to_gray(msg, cfg)
+    """One camera message -> (rows, cols) uint8 policy image, checked (:mod:`gvfrl.bags.images`):
+    FrameError on a corrupt frame, ValueError on a frame of another size."""
+    try:
+        if camera_type.endswith("CompressedImage"):
+            return decode_compressed(np.asarray(msg.data, dtype=np.uint8), cfg)
+        return image_msg_to_gray(msg, cfg)
+    except ValueError:
+        raise
+    except Exception as err:  # noqa: BLE001 - a decoder failing on odd data is a bad frame
+        raise FrameError(f"cannot decode ({type(err).__name__}: {err})") from None
 
 
-def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec]) -> BagPlan:
-    """Pass 1 on one bag: streams -> grid rows with labels (no image decoding but one check).
+def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec], bad_frames: dict | None = None) -> BagPlan:
+    """Pass 1 on one bag: streams -> value checks -> grid rows with labels (no image decoding
+    but one check).
+
+    ``bad_frames``: camera frame index -> reason, frames pass 2 found corrupt (with
+    ``skip_bad_frames``): left out like dropped frames (the segment splits there).
 
     Raises:
-        BagError: unreadable bag, missing topic, wrong type, decreasing stamps, no overlap of
-            localization and camera, no matching road, a first frame of the wrong size.
+        BagError: unreadable bag, missing topic, wrong type, decreasing stamps, a bad pose,
+            action or IMU value (unless ``skip_bad_frames``), no overlap of localization and
+            camera, no matching road, a first frame of the wrong size (or corrupt, unless
+            ``skip_bad_frames``).
     """
     path = Path(path)
     name = bag_name(path)
@@ -123,9 +136,14 @@ def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec]) -> BagPlan:
         road = road_from_spec(spec)
     except (OSError, ValueError) as err:
         raise BagError(path, f"road {spec.pattern!r}: {err}") from None
-    s = read_streams(path, cfg.bags)
+    s, checks = check_streams(read_streams(path, cfg.bags), cfg)
+    bad_frames = dict(bad_frames or {})
+    cam_idx = np.setdiff1d(np.arange(len(s.camera_t)), np.fromiter(bad_frames, np.int64, len(bad_frames)))
+    if len(cam_idx) == 0:
+        raise BagError(path, f"all {len(s.camera_t)} camera frames are corrupt", topic=cfg.bags.camera.topic)
     try:
-        sync = synchronize(s.camera_t, s.pose, s.action, cfg.grid)
+        sync = synchronize(s.camera_t[cam_idx], s.pose, s.action, cfg.grid, pose_breaks=checks.breaks)
+        sync.frame = cam_idx[sync.frame]
     except NoOverlap as err:
         raise BagError(path, str(err), topic=f"{cfg.bags.pose.topic} / {cfg.bags.camera.topic}",
                        time=float(max(s.pose[0, 0], s.camera_t[0]))) from None
@@ -133,11 +151,14 @@ def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec]) -> BagPlan:
         raise BagError(path, f"no synchronized rows (grid steps {sync.grid_steps}, pose gaps {sync.gaps}, "
                        f"dropped frames {sync.dropped_frames}, stale actions {sync.stale_action_steps})")
     # the first used frame must decode to the configured size (fails early, names the time)
-    for _, t, msg in iter_frames(path, cfg.bags, sync.frame[:1]):
+    for f, t, msg in iter_frames(path, cfg.bags, sync.frame[:1]):
         try:
             decode_frame(msg, s.camera_type, cfg.image)
+        except FrameError as err:
+            if not cfg.skip_bad_frames:  # else pass 2 finds it and the bag is planned again
+                raise BagError(path, f"camera frame {f}: {err}", topic=cfg.bags.camera.topic, time=t) from None
         except ValueError as err:
-            raise BagError(path, f"camera frame: {err}", topic=cfg.bags.camera.topic, time=t) from None
+            raise BagError(path, f"camera frame {f}: {err}", topic=cfg.bags.camera.topic, time=t) from None
     direction = {"ccw": "forward", "cw": "reverse"}.get(spec.direction, spec.direction)
     if direction not in ("auto", "forward", "reverse"):
         raise BagError(path, f"road direction {spec.direction!r} must be auto, forward (ccw) or "
@@ -176,18 +197,24 @@ def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec]) -> BagPlan:
         "pose_rate_hz": round(float((len(pose_t) - 1) / max(pose_t[-1] - pose_t[0], 1e-9)), 3),
         "action_msgs": int(len(s.action)),
         "imu_msgs": int(len(s.imu_t)),
+        "bad_frames": len(bad_frames),
+        **checks.counts(),
+        "bad_frame_list": [f"frame {f}, {why}" for f, why in sorted(bad_frames.items())[:20]],
         "start_ns": int(s.start_ns),
     }
     return BagPlan(str(path), name, s.start_ns, spec, direction, columns, sync.frame.astype(np.int64), summary)
 
 
 def fill_bag(path, cfg: ProcessConfig, frame: np.ndarray, pixels_file: str, n_total: int, offset: int,
-             progress_queue=None, report_every: int = 50) -> int:
+             progress_queue=None, report_every: int = 50) -> tuple[int, dict]:
     """Pass 2 on one bag: decode the planned ``frame`` indices and write rows
     ``offset .. offset + len(frame)`` of ``pixels_file`` ((n_total, 1, rows, cols) uint8).
 
     A frame used by several rows is decoded once. Progress (rows) goes to ``progress_queue``
-    or, in a worker, to the queue given to :func:`worker_env`. Returns the rows written.
+    or, in a worker, to the queue given to :func:`worker_env`. Returns ``(rows written,
+    bad frames)``: with ``skip_bad_frames`` the frames that failed their check (index ->
+    reason; their rows are left unwritten and the bag must be planned again without them),
+    else a bad frame raises BagError naming the bag, topic, time and frame.
     """
     if progress_queue is None:
         progress_queue = _PROGRESS_QUEUE
@@ -198,11 +225,16 @@ def fill_bag(path, cfg: ProcessConfig, frame: np.ndarray, pixels_file: str, n_to
         pos.setdefault(f, []).append(r)
     camera_type = "sensor_msgs/msg/" + cfg.bags.camera.msgtype.split("/")[-1]
     done = pending = 0
+    bad = {}
     for f, t, msg in iter_frames(path, cfg.bags, frame):
         try:
             img = decode_frame(msg, camera_type, cfg.image)
         except ValueError as err:
-            raise BagError(path, f"camera frame {f}: {err}", topic=cfg.bags.camera.topic, time=t) from None
+            if not cfg.skip_bad_frames:
+                raise BagError(path, f"camera frame {f}: {err}", topic=cfg.bags.camera.topic, time=t) from None
+            bad[f] = f"t={t:.3f} s: {err}"
+            done += len(pos[f])
+            continue
         for r in pos[f]:
             pix[offset + r, 0] = img
         done += len(pos[f])
@@ -216,7 +248,7 @@ def fill_bag(path, cfg: ProcessConfig, frame: np.ndarray, pixels_file: str, n_to
     del pix
     if done != len(frame):
         raise BagError(path, f"camera topic yielded {done} of {len(frame)} planned frames", topic=cfg.bags.camera.topic)
-    return done
+    return done, bad
 
 
 def default_workers(cfg: ProcessConfig, n_bags: int) -> int:

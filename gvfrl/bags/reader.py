@@ -34,7 +34,8 @@ class BagStreams:
     """One bag's streams, times in s since the bag's start (``start_ns``).
 
     camera_t: (F,) frame stamps; pose: (P, 4) [t, x, y, yaw]; action: (A, 3) [t, steer, speed];
-    imu_t: (I,) stamps (empty when the bag has no IMU topic).
+    imu: (I, 1 + k) [t, the k mapped IMU fields in ``imu_fields`` order] (empty when the bag
+    has no IMU topic).
     """
 
     path: str
@@ -43,8 +44,14 @@ class BagStreams:
     camera_t: np.ndarray
     pose: np.ndarray
     action: np.ndarray
-    imu_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    imu: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
+    imu_fields: tuple = ()
     camera_type: str = "sensor_msgs/msg/CompressedImage"
+
+    @property
+    def imu_t(self) -> np.ndarray:
+        """(I,) IMU stamps (s)."""
+        return self.imu[:, 0]
 
 
 def open_reader(path, topics: BagTopicsConfig):
@@ -128,6 +135,7 @@ def read_streams(path, topics: BagTopicsConfig) -> BagStreams:
         conns = {n: _connection(reader, getattr(topics, n), n, bag) for n in ("camera", "pose", "imu", "action")}
         by_id = {c.id: n for n, c in conns.items() if c is not None}
         rows = {n: [] for n in by_id.values()}
+        imu_keys = tuple(sorted(topics.imu.fields))
         last = {n: None for n in by_id.values()}
         t_bag = start
         try:
@@ -144,10 +152,10 @@ def read_streams(path, topics: BagTopicsConfig) -> BagStreams:
                     raise BagError(bag, f"non-monotonic {s.stamp} stamps: {(t - start) * 1e-9:.6f} s after "
                                    f"{(last[name] - start) * 1e-9:.6f} s", topic=s.topic, time=(t - start) * 1e-9)
                 last[name] = t
-                if name == "camera" or name == "imu":
+                if name == "camera":
                     rows[name].append((t - start,))
                 else:
-                    keys = ("x", "y", "yaw") if name == "pose" else ("steer", "speed")
+                    keys = {"pose": ("x", "y", "yaw"), "action": ("steer", "speed"), "imu": imu_keys}[name]
                     try:
                         rows[name].append((t - start, *(read_field(msg, s.fields[k]) for k in keys)))
                     except (AttributeError, TypeError, ValueError) as err:
@@ -175,7 +183,8 @@ def read_streams(path, topics: BagTopicsConfig) -> BagStreams:
         camera_t=arr("camera", 1)[:, 0],
         pose=arr("pose", 4),
         action=arr("action", 3),
-        imu_t=arr("imu", 1)[:, 0],
+        imu=arr("imu", 1 + len(imu_keys)),
+        imu_fields=imu_keys,
         camera_type=normalize_msgtype(topics.camera.msgtype),
     )
     for name, n in (("camera", len(out.camera_t)), ("pose", len(out.pose)), ("action", len(out.action))):

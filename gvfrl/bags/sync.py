@@ -9,8 +9,10 @@
   valid poses; the first step of a run uses the forward difference.
 * Camera: the frame nearest each grid time, if within ``camera_tolerance_s``; otherwise the
   step is a *dropped frame* (no row; the segment splits there).
+* Localization *breaks* (intervals the value checks of :mod:`gvfrl.bags.integrity` found bad:
+  around a dropped non-finite pose, or a pose jump) are never bridged, like a long gap.
 * Action: the last command at or before the grid time (zero-order hold), if at most
-  ``max_action_age_s`` old.
+  ``max_action_age_s`` old and finite (a command the value checks set to NaN is not held).
 * Rows are the steps valid for all three; segments are runs of consecutive rows; segments
   shorter than ``min_segment_steps`` are discarded.
 """
@@ -56,12 +58,13 @@ def _dedupe(t, *cols):
     return (t[keep],) + tuple(c[keep] for c in cols)
 
 
-def interpolate_poses(t, x, y, yaw, grid, max_gap: float):
+def interpolate_poses(t, x, y, yaw, grid, max_gap: float, breaks=None):
     """Linear interpolation of poses (s, m, m, rad) at ``grid`` (s).
 
     Returns ``(x, y, yaw, valid, n_gaps)``: interpolated values (yaw wrapped to [-pi, pi)),
-    the mask of grid steps inside the pose stream and not in a gap longer than ``max_gap``,
-    and the number of such gaps overlapping the grid.
+    the mask of grid steps inside the pose stream and not in a gap longer than ``max_gap``
+    nor strictly inside one of the disjoint ``breaks`` intervals ((B, 2) [t_a, t_b], s), and
+    the number of gaps longer than ``max_gap`` overlapping the grid.
     """
     t, x, y, yaw = _dedupe(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float))
     grid = np.asarray(grid, float)
@@ -78,6 +81,12 @@ def interpolate_poses(t, x, y, yaw, grid, max_gap: float):
     else:
         valid = inside
         n_gaps = 0
+    if breaks is not None and len(breaks):
+        b = np.asarray(breaks, float)
+        b = b[np.argsort(b[:, 0])]
+        j = np.searchsorted(b[:, 0], grid - 1e-9, side="left") - 1
+        jc = np.clip(j, 0, None)
+        valid = valid & ~((j >= 0) & (grid > b[jc, 0] + 1e-9) & (grid < b[jc, 1] - 1e-9))
     return gx, gy, _wrap(gyaw), valid, n_gaps
 
 
@@ -122,15 +131,18 @@ def nearest_frames(t_cam, grid, tol: float) -> np.ndarray:
 def hold_actions(t_act, values, grid, max_age: float):
     """Zero-order hold: the last command at or before each grid time.
 
-    Returns ``(held (K, d), valid (K,))``; invalid where no command precedes the grid time or
-    the last one is older than ``max_age`` (s). Commands with equal stamps: the last one wins.
+    Returns ``(held (K, d), valid (K,))``; invalid where no command precedes the grid time,
+    the last one is older than ``max_age`` (s) or not finite. Commands with equal stamps: the
+    last one wins.
     """
     t_act, values = _dedupe(np.asarray(t_act, float), np.asarray(values, float))
     i = np.searchsorted(t_act, np.asarray(grid) + 1e-9, side="right") - 1
     valid = i >= 0
     ic = np.clip(i, 0, None)
     valid &= (np.asarray(grid) - t_act[ic]) <= max_age + 1e-9
-    return values[ic], valid
+    held = values[ic]
+    valid &= np.isfinite(held).all(1)
+    return held, valid
 
 
 @dataclass
@@ -168,9 +180,10 @@ class NoOverlap(ValueError):
     """Localization and camera streams do not overlap in time."""
 
 
-def synchronize(camera_t, pose, action, cfg: GridConfig) -> SyncResult:
+def synchronize(camera_t, pose, action, cfg: GridConfig, pose_breaks=None) -> SyncResult:
     """Resample camera stamps (F,), poses (P, 4: t, x, y, yaw) and actions (A, 3: t, steer,
-    speed) onto the grid (see the module docstring).
+    speed) onto the grid (see the module docstring); ``pose_breaks``: (B, 2) pose intervals
+    (s) not to bridge.
 
     Raises:
         NoOverlap: localization and camera do not overlap (message gives both time ranges).
@@ -189,7 +202,7 @@ def synchronize(camera_t, pose, action, cfg: GridConfig) -> SyncResult:
         )
     grid = make_grid(inside[0], start, end, cfg.rate_hz)
     gx, gy, gyaw, pose_ok, n_gaps = interpolate_poses(pose[:, 0], pose[:, 1], pose[:, 2], pose[:, 3], grid,
-                                                      cfg.max_pose_gap_s)
+                                                      cfg.max_pose_gap_s, pose_breaks)
     speed = speed_from_poses(gx, gy, pose_ok, cfg.rate_hz)
     frame = nearest_frames(camera_t, grid, tol)
     held, act_ok = hold_actions(action[:, 0], action[:, 1:3], grid, cfg.max_action_age_s)
