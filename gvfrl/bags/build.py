@@ -278,11 +278,12 @@ def _allocate(folder: Path, plans, live: list[int], road_ids: dict, cfg) -> tupl
     return str(folder / "pixels.memmap"), offsets
 
 
-def _copy_pixels(src: str, src_off: dict, dst: str, dst_off: dict, bags, plans, shape, block: int = 4096) -> None:
-    """Copy the pixel rows of ``bags`` from one layout's pixels file to another's."""
-    n_src = sum(len(plans[i]) for i in src_off)
-    a = np.memmap(src, dtype=np.uint8, mode="r", shape=(n_src, 1, *shape))
-    b = np.memmap(dst, dtype=np.uint8, mode="r+", shape=(sum(len(plans[i]) for i in dst_off), 1, *shape))
+def _copy_pixels(src: tuple, dst: tuple, bags, plans, shape, block: int = 4096) -> None:
+    """Copy the pixel rows of the unchanged ``bags`` from one layout's pixels file to another's;
+    a layout is (pixels file, row offset per bag, rows)."""
+    a = np.memmap(src[0], dtype=np.uint8, mode="r", shape=(src[2], 1, *shape))
+    b = np.memmap(dst[0], dtype=np.uint8, mode="r+", shape=(dst[2], 1, *shape))
+    src_off, dst_off = src[1], dst[1]
     for i in bags:
         for r in range(0, len(plans[i]), block):
             m = min(block, len(plans[i]) - r)
@@ -312,10 +313,10 @@ def _write(cfg, tmp: Path, plans, skipped, workers, bad, runner, specs) -> dict:
     while True:
         folder = tmp / f"data.{attempt}"
         pixels_file, offsets = _allocate(folder, plans, live, road_ids, cfg)
-        if prev is not None:
-            _copy_pixels(prev[1], prev[2], pixels_file, offsets, [i for i in live if i not in todo], plans, shape)
-            shutil.rmtree(prev[0])
         n = sum(len(plans[i]) for i in live)
+        if prev is not None:
+            _copy_pixels(prev[1:], (pixels_file, offsets, n), [i for i in live if i not in todo], plans, shape)
+            shutil.rmtree(prev[0])
         found: dict[int, dict] = {}
 
         def filled(i, res):
@@ -329,7 +330,7 @@ def _write(cfg, tmp: Path, plans, skipped, workers, bad, runner, specs) -> dict:
                   disable=not cfg.progress) as pbar:
             jobs = [(i, (plans[i].path, cfg, plans[i].frame, pixels_file, n, offsets[i])) for i in todo]
             runner.run(fill_bag, jobs, filled, pbar, serial_kwargs={"progress_queue": runner.q})
-        prev = (folder, pixels_file, offsets)
+        prev = (folder, pixels_file, offsets, n)
         todo = []
         for i, frames in sorted(found.items()):  # corrupt frames left out: plan the bag again
             bad_frames[i].update(frames)

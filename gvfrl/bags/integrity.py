@@ -69,7 +69,7 @@ def _finite_within(values: np.ndarray, limit: float) -> np.ndarray:
 def _first_bad_value(values: np.ndarray, names, limit: float) -> str:
     for name, v in zip(names, values):
         if not np.isfinite(v) or abs(v) > limit:
-            return f"{name}={v!r}" + ("" if not np.isfinite(v) else f" (limit {limit:g})")
+            return f"{name}={float(v)!r}" + ("" if not np.isfinite(v) else f" (limit {limit:g})")
     return ""
 
 
@@ -92,7 +92,7 @@ def check_streams(s: BagStreams, cfg: ProcessConfig) -> tuple[BagStreams, Stream
         k = int(np.argmin(ok))
         if not skip:
             fail(topics.pose.topic, pose[k, 0], "pose is not finite: " + ", ".join(
-                f"{n}={v!r}" for n, v in zip(("x", "y", "yaw"), pose[k, 1:])))
+                f"{n}={float(v)!r}" for n, v in zip(("x", "y", "yaw"), pose[k, 1:])))
         out.bad_poses = int((~ok).sum())
         idx = np.arange(len(pose))
         prev = np.maximum.accumulate(np.where(ok, idx, -1))  # last finite pose at or before

@@ -70,6 +70,24 @@ def open_reader(path, topics: BagTopicsConfig):
     return reader
 
 
+def _read_error(bag, err: Exception, what: str, start: int, t_bag: int, topic: str | None = None) -> BagError:
+    """A BagError for an exception raised while reading messages; an MCAP chunk checksum
+    mismatch names the damaged chunk's message time range (s since the bag's start)."""
+    if "checksum" in str(err).lower():
+        from .mcap import chunk_crc_errors, mcap_files
+
+        for f in mcap_files(bag):
+            bad = chunk_crc_errors(f)
+            if bad:
+                c, why = bad[0]
+                a, b = (c.start_ns - start) * 1e-9, (c.end_ns - start) * 1e-9
+                more = f" (and {len(bad) - 1} more chunks)" if len(bad) > 1 else ""
+                return BagError(bag, f"MCAP chunk at byte {c.offset} of {f.name}, messages {a:.3f} s to {b:.3f} s: "
+                                f"checksum mismatch ({why}){more}; the bag is damaged", time=a)
+    return BagError(bag, f"cannot read {what} ({type(err).__name__}: {err}); truncated or corrupt?", topic=topic,
+                    time=(t_bag - start) * 1e-9)
+
+
 def _connection(reader, s: StreamConfig, name: str, bag) -> object | None:
     if not s.topic:
         return None
@@ -164,8 +182,7 @@ def read_streams(path, topics: BagTopicsConfig) -> BagStreams:
         except BagError:
             raise
         except Exception as err:
-            raise BagError(bag, f"cannot read messages ({type(err).__name__}: {err}); truncated or corrupt?",
-                           time=(t_bag - start) * 1e-9) from err
+            raise _read_error(bag, err, "messages", start, t_bag) from err
         duration = (int(reader.end_time) - start) * 1e-9
     finally:
         reader.close()
@@ -214,7 +231,6 @@ def iter_frames(path, topics: BagTopicsConfig, wanted: np.ndarray) -> Iterator[t
         except BagError:
             raise
         except Exception as err:
-            raise BagError(bag, f"cannot read camera frames ({type(err).__name__}: {err})",
-                           topic=topics.camera.topic, time=(t_bag - start) * 1e-9) from err
+            raise _read_error(bag, err, "camera frames", start, t_bag, topics.camera.topic) from err
     finally:
         reader.close()

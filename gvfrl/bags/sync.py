@@ -10,7 +10,9 @@
 * Camera: the frame nearest each grid time, if within ``camera_tolerance_s``; otherwise the
   step is a *dropped frame* (no row; the segment splits there).
 * Localization *breaks* (intervals the value checks of :mod:`gvfrl.bags.integrity` found bad:
-  around a dropped non-finite pose, or a pose jump) are never bridged, like a long gap.
+  around a dropped non-finite pose, or a pose jump) are never bridged: the steps after the
+  break's first pose up to and including the first step at or after its last pose are left
+  out (even a break shorter than a grid step splits the segment).
 * Action: the last command at or before the grid time (zero-order hold), if at most
   ``max_action_age_s`` old and finite (a command the value checks set to NaN is not held).
 * Rows are the steps valid for all three; segments are runs of consecutive rows; segments
@@ -62,8 +64,9 @@ def interpolate_poses(t, x, y, yaw, grid, max_gap: float, breaks=None):
     """Linear interpolation of poses (s, m, m, rad) at ``grid`` (s).
 
     Returns ``(x, y, yaw, valid, n_gaps)``: interpolated values (yaw wrapped to [-pi, pi)),
-    the mask of grid steps inside the pose stream and not in a gap longer than ``max_gap``
-    nor strictly inside one of the disjoint ``breaks`` intervals ((B, 2) [t_a, t_b], s), and
+    the mask of grid steps inside the pose stream, not in a gap longer than ``max_gap`` and not
+    cut by one of the ``breaks`` ((B, 2) [t_a, t_b], s: the steps after t_a up to and
+    including the first one at or after t_b are invalid, so the data always splits there), and
     the number of gaps longer than ``max_gap`` overlapping the grid.
     """
     t, x, y, yaw = _dedupe(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float))
@@ -81,12 +84,14 @@ def interpolate_poses(t, x, y, yaw, grid, max_gap: float, breaks=None):
     else:
         valid = inside
         n_gaps = 0
-    if breaks is not None and len(breaks):
+    if breaks is not None and len(breaks) and len(grid):
         b = np.asarray(breaks, float)
-        b = b[np.argsort(b[:, 0])]
-        j = np.searchsorted(b[:, 0], grid - 1e-9, side="left") - 1
-        jc = np.clip(j, 0, None)
-        valid = valid & ~((j >= 0) & (grid > b[jc, 0] + 1e-9) & (grid < b[jc, 1] - 1e-9))
+        lo = np.searchsorted(grid, b[:, 0] + 1e-9, side="left")  # first step after t_a
+        hi = np.searchsorted(grid, b[:, 1] - 1e-9, side="left")  # first step at or after t_b
+        mark = np.zeros(len(grid) + 1, np.int64)
+        np.add.at(mark, lo, 1)
+        np.add.at(mark, np.minimum(hi + 1, len(grid)), -1)
+        valid = valid & (np.cumsum(mark)[:-1] == 0)
     return gx, gy, _wrap(gyaw), valid, n_gaps
 
 

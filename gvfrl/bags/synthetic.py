@@ -93,7 +93,7 @@ def write_synthetic_bag(path, fmt: str = "ros1", seconds: float = 3.0, topics: B
                         image: ImageConfig | None = None, drive: CircleDrive | None = None, seed: int = 0,
                         pose_rate_hz: float = 7.0, pose_gaps=(), drop_frames=(), raw_images: bool = False,
                         jpeg_quality: int = 95, t0_ns: int = 1_700_000_000_000_000_000, keep_frames: bool = False,
-                        imu: bool = True) -> SyntheticBag:
+                        imu: bool = True, chunk_bytes: int | None = None) -> SyntheticBag:
     """Write the synthetic drive to a bag (header stamps = true capture times).
 
     Args:
@@ -102,6 +102,7 @@ def write_synthetic_bag(path, fmt: str = "ros1", seconds: float = 3.0, topics: B
         raw_images: write ``sensor_msgs/Image`` bgr8 instead of JPEG CompressedImage
             (``topics.camera.msgtype`` must match).
         keep_frames: keep the BGR frames written (by frame number) in the result.
+        chunk_bytes: ROS1 chunk size (see :class:`~gvfrl.bags.writer.BagWriter`).
     """
     topics = topics or BagTopicsConfig()
     image = image or ImageConfig()
@@ -129,7 +130,7 @@ def write_synthetic_bag(path, fmt: str = "ros1", seconds: float = 3.0, topics: B
     events.sort(key=lambda e: e[0])
     frames = {}
     ns = lambda s: t0_ns + int(round(s * 1e9))  # noqa: E731
-    with BagWriter(path, fmt, topics) as w:
+    with BagWriter(path, fmt, topics, chunk_bytes=chunk_bytes) as w:
         for t_bag, t, kind, k in events:
             if kind == "camera":
                 img = synthetic_frame(k, image)

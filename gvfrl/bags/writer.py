@@ -3,7 +3,9 @@
 :class:`BagWriter` writes the four Jackal streams of a :class:`~gvfrl.bags.config.BagTopicsConfig`:
 values are put at the configured field paths (the inverse of the reader's affine map), so a
 bag written with a mapping is read back with the same mapping. Any message type of the
-typestore works; its other fields are zero.
+typestore works; its other fields are zero. MCAP bags get their chunk CRCs filled in
+(:func:`gvfrl.bags.mcap.write_chunk_crcs`; rosbags' writer leaves them 0), so a reader can
+detect damaged chunks.
 """
 
 from __future__ import annotations
@@ -77,10 +79,12 @@ class BagWriter:
         path: ``.bag`` file (ROS1) or bag folder (ROS2); must not exist.
         fmt: ``ros1``, ``ros2_sqlite3`` or ``ros2_mcap``.
         topics: the topic/type/field mapping.
+        chunk_bytes: ROS1 only: start a new chunk after this many bytes (rosbags' default 1 MiB;
+            MCAP chunks are always 1 MiB in rosbags' writer).
     Every ``write_*`` takes the bag (receive) time and the header stamp in ns.
     """
 
-    def __init__(self, path, fmt: str, topics: BagTopicsConfig):
+    def __init__(self, path, fmt: str, topics: BagTopicsConfig, chunk_bytes: int | None = None):
         self.path = Path(path)
         self.fmt = fmt
         self.topics = topics
@@ -89,12 +93,15 @@ class BagWriter:
         self._writer = None
         self._conns = {}
         self._seq = {}
+        self.chunk_bytes = chunk_bytes
 
     def __enter__(self) -> "BagWriter":
         if self.fmt == "ros1":
             from rosbags.rosbag1 import Writer
 
             self._writer = Writer(self.path)
+            if self.chunk_bytes:
+                self._writer.chunk_threshold = int(self.chunk_bytes)
         else:
             from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -113,6 +120,11 @@ class BagWriter:
 
     def __exit__(self, *exc) -> None:
         self._writer.close()
+        if self.fmt == "ros2_mcap":
+            from .mcap import mcap_files, write_chunk_crcs
+
+            for f in mcap_files(self.path):
+                write_chunk_crcs(f)
 
     # -- low level -------------------------------------------------------------------------------
     def _emit(self, name: str, t_bag_ns: int, stamp_ns: int, msg) -> None:
