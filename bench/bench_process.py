@@ -1,6 +1,7 @@
-"""Bag processing benchmark: full-HD JPEG frames/s (fast path vs the straightforward
-baseline, same run), the gain of two worker processes, storage per step, and the projection
-to the paper's 40 hours (1.44 M steps). One JSON line per figure.
+"""Bag processing benchmark: full-HD JPEG frames/s (the pipeline's checked fast path vs the
+straightforward baseline and vs the unchecked OpenCV fast path, same run), the gain of two
+worker processes, storage per step, and the projection to the paper's 40 hours (1.44 M
+steps). One JSON line per figure.
 
 The bags hold real simulator frames (``render_sensor`` at 1920x1080, JPEG quality 90), 20
 distinct frames cycled, with the synthetic circle drive's poses and commands, written with
@@ -24,7 +25,7 @@ import numpy as np
 
 from gvfrl.bags.build import build_dataset
 from gvfrl.bags.config import BagTopicsConfig, ProcessConfig, RoadSpec
-from gvfrl.bags.images import decode_fast, decode_reference
+from gvfrl.bags.images import decode_checked, decode_compressed, decode_fast, decode_reference
 from gvfrl.bags.labels import save_waypoints
 from gvfrl.bags.synthetic import CircleDrive, circle_waypoints
 from gvfrl.bags.writer import BagWriter
@@ -65,12 +66,13 @@ def write_bag(path: Path, jpegs: list[bytes], n_frames: int) -> None:
 
 
 def _decode_many(jpegs: list[bytes], n: int) -> float:
-    """Seconds to decode ``n`` frames (cycling ``jpegs``) with the fast path, in this process."""
+    """Seconds to decode ``n`` frames (cycling ``jpegs``) with the pipeline's (checked) fast
+    path, in this process."""
     cv2.setNumThreads(1)
     cfg = ProcessConfig().image
     t = time.perf_counter()
     for i in range(n):
-        decode_fast(jpegs[i % len(jpegs)], cfg)
+        decode_compressed(jpegs[i % len(jpegs)], cfg)
     return time.perf_counter() - t
 
 
@@ -116,24 +118,42 @@ def main() -> None:
     try:
         jpegs = sim_jpegs()
         cfg = ProcessConfig().image
-        # decode only, one process: fast path vs reference on the same frames
+        # decode only, one process, on the same frames: the pipeline's checked fast path (strict
+        # simplejpeg, scaled gray), the checked reference (strict simplejpeg, full colour), the
+        # unchecked OpenCV fast path (before the integrity check) and the OpenCV reference path;
+        # interleaved rounds so that load from other work hits all four alike
+        ref_cfg = ProcessConfig().image
+        ref_cfg.fast = False
+        paths = {"checked": lambda j: decode_checked(j, cfg), "checked_ref": lambda j: decode_compressed(j, ref_cfg),
+                 "unchecked": lambda j: decode_fast(j, cfg), "reference": lambda j: decode_reference(j, cfg)}
+        secs = dict.fromkeys(paths, 0.0)
+        out = {k: [] for k in paths}
         reps = 5
-        t = time.perf_counter()
-        fast = [decode_fast(j, cfg) for _ in range(reps) for j in jpegs]
-        t_fast = time.perf_counter() - t
-        t = time.perf_counter()
-        ref = [decode_reference(j, cfg) for _ in range(reps) for j in jpegs]
-        t_ref = time.perf_counter() - t
-        mad = float(np.mean([np.abs(a.astype(float) - b).mean() for a, b in zip(fast, ref)]))
+        for _ in range(reps):
+            for k, fn in paths.items():
+                t = time.perf_counter()
+                out[k] += [fn(j) for j in jpegs]
+                secs[k] += time.perf_counter() - t
         n = reps * len(jpegs)
-        emit(name="decode_full_hd_jpeg_fps_1proc", value=round(n / t_fast, 1), unit="frames/s",
-             baseline=round(n / t_ref, 1), ratio=round(t_ref / t_fast, 2), mad_gray_levels=round(mad, 3),
-             jpeg_kb=round(np.mean([len(j) for j in jpegs]) / 1024, 1))
+        fps = {k: n / v for k, v in secs.items()}
+        mad = float(np.mean([np.abs(a.astype(float) - b).mean() for a, b in zip(out["checked"], out["reference"])]))
+        same = all(np.array_equal(a, b) for a, b in zip(out["checked"], out["unchecked"]))
+        emit(name="decode_full_hd_jpeg_fps_1proc", value=round(fps["checked"], 1), unit="frames/s",
+             baseline=round(fps["reference"], 1), ratio=round(fps["checked"] / fps["reference"], 2),
+             mad_gray_levels=round(mad, 3), jpeg_kb=round(np.mean([len(j) for j in jpegs]) / 1024, 1),
+             note="checked fast path (strict libjpeg-turbo via simplejpeg, scaled gray) vs the reference path "
+                  "(OpenCV full colour decode, cvtColor, crop, resize)")
+        emit(name="decode_checked_vs_unchecked_fps_1proc", value=round(fps["checked"], 1), unit="frames/s",
+             baseline=round(fps["unchecked"], 1), ratio=round(fps["checked"] / fps["unchecked"], 2),
+             pixel_identical=same, unchecked_vs_reference=round(fps["unchecked"] / fps["reference"], 2),
+             checked_reference_fps=round(fps["checked_ref"], 1),
+             note="checked = strict decode + SOI/EOI check; unchecked = OpenCV IMREAD_REDUCED_GRAYSCALE (the "
+                  "fast path before the integrity check); checked_reference = image.fast=false")
 
         f1, f2 = decode_scaling(jpegs)
         emit(name="decode_full_hd_jpeg_fps_2procs", value=round(f2, 1), unit="frames/s", baseline=round(f1, 1),
              ratio=round(f2 / f1, 2), cores=os.cpu_count(), loadavg_1min=round(os.getloadavg()[0], 2),
-             note="fast path, warm pool of 2 spawned processes (no start-up); cores shared with other work")
+             note="checked fast path, warm pool of 2 spawned processes (no start-up); cores shared with other work")
 
         bags = [work / "a.bag", work / "b.bag"]
         for b in bags:
@@ -151,7 +171,8 @@ def main() -> None:
         mad_ds = float((a["pixels"].float() - b_["pixels"].float()).abs().mean())
         emit(name="process_full_hd_fps_1worker", value=round(rows / t_f1, 1), unit="frames/s",
              baseline=round(rows / t_r1, 1), ratio=round(t_r1 / t_f1, 2), mad_gray_levels=round(mad_ds, 3),
-             rows=rows, note="end to end: read ROS1 bag, sync, label, decode, write memmap dataset")
+             rows=rows, note="end to end: read ROS1 bag, sync, label, checks, decode, write memmap dataset; "
+                             "baseline image.fast=false (checked full-resolution colour decode)")
         t_f2, _ = run(bags, work / "ds_fast2", wp, True, 2)
         load = os.getloadavg()[0]
         emit(name="process_full_hd_fps_2workers", value=round(rows / t_f2, 1), unit="frames/s",
