@@ -192,7 +192,9 @@ def run_case(tmp: Path, data: bytes, kind: str, skip: bool, note: str) -> str:
     except BagError as err:
         assert str(bag) in str(err) and err.bag == str(bag), f"{note}: error does not name the bag: {err}"
         assert not (case / "ds").exists() and not list(case.glob("ds.tmp-*")), note
-        REASONS[err.reason.split("(")[0].split(":")[0][:60]] = REASONS.get(err.reason.split("(")[0].split(":")[0][:60], 0) + 1
+        why = REASONS.setdefault(kind, {})
+        key = err.reason.split("(")[0].split(":")[0].split(" at byte")[0][:50].strip()
+        why[key] = why.get(key, 0) + 1
         return "error"
     assert_rows_pass(case / "ds", bag, cfg)
     return "clean"
@@ -225,7 +227,7 @@ def _fuzz(kind: str, tmp: Path):
     case()
     print(f"\nfuzz {kind}: {tally}")
     if os.environ.get("GVFRL_FUZZ_REASONS"):
-        print(sorted(REASONS.items(), key=lambda kv: -kv[1]))
+        print(sorted(REASONS.get(kind, {}).items(), key=lambda kv: -kv[1]))
     assert tally["error"] > 0 and tally["clean"] > 0  # the campaign reaches both outcomes
 
 
