@@ -66,6 +66,9 @@ def test_checked_decode_is_pixel_identical_and_rejects_damage():
     np.testing.assert_array_equal(decode_compressed(np.frombuffer(data, np.uint8), ref), decode_reference(data, ref))
     with pytest.raises(FrameError, match=r"truncated JPEG: no EOI marker"):
         decode_compressed(data[: len(data) // 2], cfg)
+    with pytest.raises(FrameError, match=r"truncated JPEG: no EOI marker"):
+        decode_compressed(data[: len(data) // 2] + bytes(64), cfg)  # cut, then zero-filled
+    np.testing.assert_array_equal(decode_compressed(data + bytes(16), cfg), decode_fast(data, cfg))  # padded
     with pytest.raises(FrameError, match=r"neither a JPEG nor a PNG"):
         decode_compressed(data[2:], cfg)
     assert decode_fast(damaged(data), cfg).shape == (60, 120)  # OpenCV takes it: the problem

@@ -140,11 +140,15 @@ _PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 
 def check_jpeg_structure(data) -> None:
     """FrameError unless ``data`` starts with the SOI marker and ends with the EOI marker
-    (a truncated JPEG lacks its EOI)."""
+    (a truncated JPEG lacks its EOI); zero bytes after the EOI (padding some camera drivers
+    add) are allowed."""
     b = memoryview(data).cast("B")
     if len(b) < 4 or bytes(b[:2]) != _SOI:
         raise FrameError(f"not a JPEG: no SOI marker at the start ({len(b)} bytes)")
-    if bytes(b[-2:]) != _EOI:
+    end = bytes(b[-2:])
+    if end != _EOI and end[-1:] == b"\x00":
+        end = bytes(b).rstrip(b"\x00")[-2:]
+    if end != _EOI:
         raise FrameError(f"truncated JPEG: no EOI marker at the end ({len(b)} bytes)")
 
 
