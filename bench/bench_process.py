@@ -128,7 +128,7 @@ def main() -> None:
                  "unchecked": lambda j: decode_fast(j, cfg), "reference": lambda j: decode_reference(j, cfg)}
         secs = dict.fromkeys(paths, 0.0)
         out = {k: [] for k in paths}
-        reps = 5
+        reps = 10
         for _ in range(reps):
             for k, fn in paths.items():
                 t = time.perf_counter()
