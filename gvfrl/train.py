@@ -145,7 +145,10 @@ def run_offline(cfg, out: Path) -> dict:
         if name == "gvf":
             return summary
     bcfg = bcq_train_config(cfg.algo.bcq, cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    if name == "gvf_bcq":  # the psi table lives where the predictor was trained
+        gen = torch.Generator(device=next(predictor.parameters()).device).manual_seed(cfg.seed)
+    else:
+        gen = torch.Generator().manual_seed(cfg.seed)
     if name == "gvf_bcq":
         sampler = PsiTable(ds, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)
         trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out / "bcq", **_runtime(cfg))

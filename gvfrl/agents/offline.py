@@ -120,7 +120,9 @@ class PsiTable:
     """psi of every dataset row and of its mirror image, computed once by a frozen predictor.
 
     Virtual index ``v = 2 t + f`` (f = 1: mirrored) of :class:`~gvfrl.data.transitions.DatasetTransitions`.
-    ``sample(batch)`` draws transitions uniformly over the rows that start one.
+    ``sample(batch)`` draws transitions uniformly over the rows that start one. The table and
+    its draws live on the predictor's device (so BCQ's batches never cross the bus); the
+    generator must be on that device.
     """
 
     def __init__(self, dataset, predictor: TensorDictModule, *, flip: bool = True,
@@ -129,6 +131,8 @@ class PsiTable:
         self.data = DatasetTransitions(dataset, flip=flip)
         self.flip = flip
         n = dataset.shape[0]
+        param = next(predictor.parameters(), None)
+        self.device = param.device if param is not None else torch.device("cpu")
         rep = PredictiveRepresentation(predictor, frozen=True)
         predictor.eval()
         psis = []
@@ -142,26 +146,27 @@ class PsiTable:
                               disable=not progress, leave=False):
                     r = rows[i:i + chunk]
                     td = self.data.gather(DatasetTransitions.virtual_index(r, f), with_next=False)
-                    out.append(rep(td).get("psi"))
+                    out.append(rep(td.to(self.device)).get("psi"))
                 psis.append(torch.cat(out))
         # psi[v] for v = 2 t + f
         self.psi = torch.stack(psis, 1).reshape(n * len(flips), -1) if flip else psis[0]
         self.state_dim = self.psi.shape[-1]
-        self.action = self.data.column("action").clone()
-        self.reward_next = reward_of_next_row(self.data)
-        self.starts = self.data.transition_rows()
-        self.generator = generator or torch.Generator().manual_seed(0)
+        self.action = self.data.column("action").to(self.device, copy=True)
+        self.reward_next = reward_of_next_row(self.data).to(self.device)
+        self.starts = self.data.transition_rows().to(self.device)
+        self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
 
     def _psi(self, rows, f):
         return self.psi[rows * 2 + f] if self.flip else self.psi[rows]
 
     def sample(self, batch_size: int) -> TensorDict:
-        rows = self.starts[torch.randint(len(self.starts), (batch_size,), generator=self.generator)]
-        f = (torch.randint(2, (batch_size,), generator=self.generator) if self.flip
-             else torch.zeros(batch_size, dtype=torch.long))
+        dev = self.device
+        rows = self.starts[torch.randint(len(self.starts), (batch_size,), generator=self.generator, device=dev)]
+        f = (torch.randint(2, (batch_size,), generator=self.generator, device=dev) if self.flip
+             else torch.zeros(batch_size, dtype=torch.long, device=dev))
         action = self.action[rows].clone()
         action[:, 0] = torch.where(f.bool(), -action[:, 0], action[:, 0])
-        zeros = torch.zeros(batch_size, 1, dtype=torch.bool)
+        zeros = torch.zeros(batch_size, 1, dtype=torch.bool, device=dev)
         return TensorDict({
             "psi": self._psi(rows, f), "action": action,
             "next": {"psi": self._psi(rows + 1, f), "reward": self.reward_next[rows].unsqueeze(-1),
