@@ -15,7 +15,7 @@ from tensordict import TensorDict
 from gvfrl.agents.ddpg import OnlineDDPGAgent, OnlineDDPGTrainer, train
 from gvfrl.agents.ddpg_config import DDPGAlgoConfig, check_algo_config
 from gvfrl.agents.ddpg_networks import psi_from_phi
-from gvfrl.agents.ddpg_plots import aggregate, load_runs, plot_lane_traces, plot_multirun
+from gvfrl.evaluation.torcs_plots import aggregate, load_runs, plot_lane_traces, plot_multirun
 from gvfrl.agents.online import evaluate, make_ou_exploration, ou_stationary_std
 from gvfrl.config import TorcsEnvConfig
 from gvfrl.data.replay import TransitionReplay
@@ -299,7 +299,7 @@ def test_tiny_runs_write_csvs_traces_and_plots(tmp_path):
     np.testing.assert_allclose(std, np.std(per_seed, 0), rtol=1e-12)
     files = plot_multirun(multirun, tmp_path / "plots") + plot_lane_traces(run0) + plot_lane_traces(multirun)
     pngs = [p for p in files if p.suffix == ".png"]
-    assert len(pngs) >= 9
+    assert len(pngs) >= 7  # Figs. 23-27 (5 files) + Fig. 28 twice
     for p in pngs:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "gvf_ddpg | 2" in (tmp_path / "plots" / "final_table.md").read_text()

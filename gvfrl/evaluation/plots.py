@@ -20,6 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
+from .figures import outside_legend, save  # noqa: E402
+
 __all__ = ["DIST_COLUMNS", "distribution_figure", "trajectory_figure", "road_geometry",
            "plot_evaluation"]
 
@@ -42,13 +44,14 @@ def _bins(values: list[np.ndarray], n: int = 40) -> np.ndarray:
 
 
 def distribution_figure(traces: list[tuple[str, dict]], path, title: str = "") -> Path:
-    """Histograms (density) of alpha, beta, speed and actions; one row per (label, trace)."""
+    """Histograms (probability density) of alpha, beta, speed and actions; one row per
+    (label, trace), the quantity (with its unit) above the first row and below the last."""
     if not traces:
         raise ValueError("distribution_figure: no runs to draw")
-    path = Path(path)
     n = len(traces)
     fig, axes = plt.subplots(n, len(DIST_COLUMNS), figsize=(3.0 * len(DIST_COLUMNS),
-                                                            1.9 * n + 0.6), squeeze=False)
+                                                            1.9 * n + 1.0), squeeze=False,
+                             layout="constrained")
     for j, (col, label) in enumerate(DIST_COLUMNS):
         bins = _bins([tr[col] for _, tr in traces])
         if col == "alpha":
@@ -57,18 +60,15 @@ def distribution_figure(traces: list[tuple[str, dict]], path, title: str = "") -
             ax = axes[i, j]
             ax.hist(tr[col], bins=bins, density=True, color=f"C{j}", alpha=0.85)
             ax.axvline(float(np.mean(tr[col])), color="k", lw=0.8, ls="--")
+            if i == 0:
+                ax.set_title(label, fontsize=9)
             if i == n - 1:
-                ax.set_xlabel(label)
+                ax.set_xlabel(label, fontsize=9)
             if j == 0:
                 ax.set_ylabel(name, fontsize=8)
             ax.tick_params(labelsize=7)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    note = "histograms (probability density per unit of the quantity); dashed: the run's mean"
+    return save(fig, path, f"{title}\n{note}" if title else note)
 
 
 def road_geometry(road_name: str):
@@ -85,35 +85,34 @@ def _closed(p: np.ndarray) -> np.ndarray:
 
 def trajectory_figure(trace: dict, road_name: str, path, title: str = "",
                       stopped: bool = False) -> Path:
-    """Top-down view of the run over the road; the path coloured by |alpha| (0..1)."""
-    path = Path(path)
+    """Top-down view of the run over the road; the path coloured by |alpha| (0..1).
+
+    The title is wrapped to the figure's width (a long one takes several lines), the
+    legend sits below the map.
+    """
     centre, left, right = road_geometry(road_name)
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    for edge in (left, right):
+    fig, ax = plt.subplots(figsize=(6.5, 5.5), layout="constrained")
+    for i, edge in enumerate((left, right)):
         e = _closed(edge)
-        ax.plot(e[:, 0], e[:, 1], color="0.2", lw=1.2)
+        ax.plot(e[:, 0], e[:, 1], color="0.2", lw=1.2, label="lane edges" if i == 0 else None)
     c = _closed(centre)
-    ax.plot(c[:, 0], c[:, 1], color="0.6", lw=0.8, ls="--")
+    ax.plot(c[:, 0], c[:, 1], color="0.6", lw=0.8, ls="--", label="centre line")
     xy = np.stack([trace["x"], trace["y"]], 1)
     if len(xy) >= 2:
         segs = np.stack([xy[:-1], xy[1:]], 1)
         lc = LineCollection(segs, cmap="plasma", norm=plt.Normalize(0.0, 1.0), lw=2.0)
         lc.set_array(np.abs(np.asarray(trace["alpha"][1:], np.float64)))
         ax.add_collection(lc)
-        fig.colorbar(lc, ax=ax, label="|α| (lane centeredness)")
-    ax.plot(xy[0, 0], xy[0, 1], "o", color="green", ms=7, label="start")
+        fig.colorbar(lc, ax=ax, label="|α| (lane centeredness, normalized)", shrink=0.8)
+    ax.plot(xy[0, 0], xy[0, 1], "o", color="green", ms=7, ls="none", label="start")
     if stopped:
-        ax.plot(xy[-1, 0], xy[-1, 1], "X", color="red", ms=10, label="emergency stop")
+        ax.plot(xy[-1, 0], xy[-1, 1], "X", color="red", ms=10, ls="none",
+                label="emergency stop")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    outside_legend(fig, [ax])
+    return save(fig, path, title, fontsize=10)
 
 
 def plot_evaluation(folder, rows: list[dict] | None = None, out_dir=None,

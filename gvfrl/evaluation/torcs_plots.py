@@ -8,8 +8,11 @@ directory* is any folder holding run directories at any depth (Hydra's
 
 Public functions (called by ``python -m gvfrl.plot``):
 
-* :func:`plot_multirun` ``(multirun_dir, out_dir=None) -> list[Path]``;
-* :func:`plot_lane_traces` ``(run_dir, out_dir=None) -> list[Path]``;
+* :func:`plot_multirun` ``(multirun_dir, out_dir=None) -> list[Path]``: Figs. 23-27 in the
+  paper's layout (Fig. 23: three panels (a) critic, (b) predictors, (c) behavior; Figs. 24-27:
+  one panel per test track plus their mean), one curve and a +-std band per agent, and
+  ``final_table.md``;
+* :func:`plot_lane_traces` ``(run_dir, out_dir=None) -> list[Path]`` (Fig. 28);
 * :func:`load_runs` and :func:`aggregate` for tables.
 """
 
@@ -20,27 +23,37 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-__all__ = ["find_runs", "load_runs", "aggregate", "plot_multirun", "plot_lane_traces", "final_table", "FIGURES"]
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
-#: figure file stem -> (title, scalar name pattern; "{road}" expands to each test track)
+from .curves import LABELS, mean_std, read_scalar_csv  # noqa: E402
+from .figures import outside_legend, panel_grid, save  # noqa: E402
+
+__all__ = ["find_runs", "load_runs", "aggregate", "plot_multirun", "plot_lane_traces",
+           "final_table", "FIGURES", "LANE_TRACES_FIGURE"]
+
+#: figure file stem -> (title, [(panel title, y label, scalar pattern)]); "{road}" in a pattern
+#: expands to one panel per test track and their mean.
 FIGURES = {
-    "fig23a_q_value": ("Critic Q-value (train batch)", "train_q_value"),
-    "fig23b_gvf_td_error": ("GVF mean squared TD error", "train_td_error_mean"),
-    "fig23c_behavior_loss": ("Behavior discriminator BCE", "train_loss_behavior"),
-    "fig24_episode_length": ("Episode length on test tracks (steps)", "eval_episode_length_{road}"),
-    "fig25_lane_centeredness": ("Mean |alpha| on test tracks", "eval_mean_abs_alpha_{road}"),
-    "fig26_road_angle": ("Mean |beta| on test tracks (rad)", "eval_mean_abs_beta_{road}"),
-    "fig27_speed_jerk": ("Std of change in target-speed command", "eval_speed_jerk_std_{road}"),
+    "fig23_learning_curves": ("Fig. 23: learning curves (mean ± std over seeds)", [
+        ("(a) critic", "Q-value (train batch)", "train_q_value"),
+        ("(b) predictors", "mean squared TD error of the GVFs", "train_td_error_mean"),
+        ("(c) behavior", "behavior discriminator loss (BCE)", "train_loss_behavior")]),
+    "fig24_episode_length": ("Fig. 24: mean episode length on the test tracks during training", [
+        ("{road}", LABELS["episode_length"], "eval_episode_length_{road}")]),
+    "fig25_lane_centeredness": ("Fig. 25: mean lane centeredness during training", [
+        ("{road}", LABELS["mean_abs_alpha"], "eval_mean_abs_alpha_{road}")]),
+    "fig26_road_angle": ("Fig. 26: mean road angle during training", [
+        ("{road}", LABELS["mean_abs_beta"], "eval_mean_abs_beta_{road}")]),
+    "fig27_speed_jerk": ("Fig. 27: std of the change in target-speed action during training", [
+        ("{road}", LABELS["speed_jerk_std"], "eval_speed_jerk_std_{road}")]),
 }
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+LANE_TRACES_FIGURE = "fig28_lane_traces.png"
+#: duration of one step of the TORCS-like env (s): 10 Hz
+STEP_S = 0.1
 
 
 def find_runs(root) -> list[Path]:
@@ -49,16 +62,6 @@ def find_runs(root) -> list[Path]:
     if not root.is_dir():
         raise FileNotFoundError(f"find_runs: {root} is not a directory")
     return sorted({p.parent.parent for p in root.rglob("scalars") if p.parent.name == "ddpg" and p.is_dir()})
-
-
-def _read_scalar(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    steps, values = [], []
-    with open(path, newline="") as f:
-        for row in csv.reader(f):
-            if len(row) >= 2:
-                steps.append(float(row[0]))
-                values.append(float(row[1]))
-    return np.asarray(steps), np.asarray(values)
 
 
 def load_runs(root, finished_only: bool = False) -> dict[str, list[dict]]:
@@ -72,26 +75,18 @@ def load_runs(root, finished_only: bool = False) -> dict[str, list[dict]]:
             continue
         info_path = d / "run_info.json"
         info = json.loads(info_path.read_text()) if info_path.exists() else {"name": d.name, "seed": 0}
-        scalars = {p.stem: _read_scalar(p) for p in sorted((d / "ddpg" / "scalars").glob("*.csv"))}
+        scalars = {p.stem: read_scalar_csv(p) for p in sorted((d / "ddpg" / "scalars").glob("*.csv"))}
         runs[str(info.get("name", d.name))].append({"dir": d, "seed": info.get("seed", 0), "scalars": scalars})
     return dict(runs)
 
 
 def aggregate(runs: list[dict], scalar: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
-    """Mean and std over runs of ``scalar`` on the steps all of them logged.
+    """Mean and std over runs of ``scalar`` on the steps all of them logged
+    (:func:`gvfrl.evaluation.curves.mean_std`).
 
     Returns ``(steps, mean, std, n_runs)`` or None when no run has the scalar.
     """
-    series = [r["scalars"][scalar] for r in runs if scalar in r["scalars"] and len(r["scalars"][scalar][0])]
-    if not series:
-        return None
-    common = series[0][0]
-    for s, _ in series[1:]:
-        common = np.intersect1d(common, s)
-    if common.size == 0:
-        return None
-    stack = np.stack([v[np.searchsorted(s, common)] for s, v in ((np.asarray(s), np.asarray(v)) for s, v in series)])
-    return common, stack.mean(0), stack.std(0), len(series)
+    return mean_std([r["scalars"][scalar] for r in runs if scalar in r["scalars"]])
 
 
 def _roads(runs_by_name: dict) -> list[str]:
@@ -103,52 +98,59 @@ def _roads(runs_by_name: dict) -> list[str]:
     return sorted(roads) + ["mean"]
 
 
+def _panels(panels: list, roads: list[str]) -> list[tuple[str, str, str]]:
+    out = []
+    for title, ylabel, pattern in panels:
+        if "{road}" in pattern:
+            out += [(title.format(road=r if r != "mean" else "mean of the test tracks"), ylabel,
+                     pattern.format(road=r)) for r in roads]
+        else:
+            out.append((title, ylabel, pattern))
+    return out
+
+
 def plot_multirun(multirun_dir, out_dir=None, finished_only: bool = False) -> list[Path]:
     """Mean +- std curves over seeds for every figure of :data:`FIGURES`; returns the files.
 
     Writes ``<out_dir>/<figure>.png`` (one panel per test track for the eval figures, plus
-    their mean) and ``<out_dir>/final_table.md`` (last evaluation, mean +- std over seeds).
-    ``out_dir`` defaults to ``multirun_dir``; ``finished_only`` ignores unfinished runs.
+    their mean; one legend below the panels) and ``<out_dir>/final_table.md`` (last
+    evaluation, mean +- std over seeds). ``out_dir`` defaults to ``multirun_dir``;
+    ``finished_only`` ignores unfinished runs. A figure none of whose scalars was logged
+    is not written.
     """
-    plt = _plt()
     runs_by_name = load_runs(multirun_dir, finished_only)
     if not runs_by_name:
         raise FileNotFoundError(f"plot_multirun: no run directory (ddpg/scalars) under {multirun_dir}")
     out = Path(out_dir) if out_dir is not None else Path(multirun_dir)
     out.mkdir(parents=True, exist_ok=True)
     roads = _roads(runs_by_name)
+    colors = {name: f"C{i % 10}" for i, name in enumerate(sorted(runs_by_name))}
     written: list[Path] = []
-    for stem, (title, pattern) in FIGURES.items():
-        panels = [pattern.format(road=r) for r in roads] if "{road}" in pattern else [pattern]
-        labels = roads if "{road}" in pattern else [""]
-        ncol = min(len(panels), 4)
-        nrow = (len(panels) + ncol - 1) // ncol
-        fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.8 * nrow), squeeze=False)
+    for stem, (title, spec) in FIGURES.items():
+        panels = _panels(spec, roads)
+        fig, axes = panel_grid(len(panels), cols=4 if len(panels) > 3 else 3, width=3.8,
+                               height=2.9)
         drawn = False
-        for ax, scalar, label in zip(axes.flat, panels, labels):
+        for ax, (ptitle, ylabel, scalar) in zip(axes, panels):
             for name, runs in sorted(runs_by_name.items()):
                 agg = aggregate(runs, scalar)
                 if agg is None:
                     continue
                 steps, mean, std, n = agg
-                line, = ax.plot(steps, mean, label=f"{name} (n={n})", lw=1.2)
-                ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+                ax.plot(steps, mean, color=colors[name], label=f"{name} (n={n})", lw=1.2)
+                ax.fill_between(steps, mean - std, mean + std, color=colors[name], alpha=0.2,
+                                lw=0)
                 drawn = True
-            ax.set_title(label or title, fontsize=9)
-            ax.set_xlabel("env frames", fontsize=8)
+            ax.set_title(ptitle, fontsize=9)
+            ax.set_xlabel("environment frames", fontsize=8)
+            ax.set_ylabel(ylabel, fontsize=7, wrap=True)
             ax.tick_params(labelsize=7)
-        for ax in list(axes.flat)[len(panels):]:
-            ax.axis("off")
+            ax.grid(alpha=0.3)
         if not drawn:
             plt.close(fig)
             continue
-        axes.flat[0].legend(fontsize=6)
-        fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        path = out / f"{stem}.png"
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        written.append(path)
+        outside_legend(fig, axes, title="agent (n = seeds); band: ± std over seeds")
+        written.append(save(fig, out / f"{stem}.png", title, dpi=90))
     table = out / "final_table.md"
     table.write_text(final_table(runs_by_name, roads))
     written.append(table)
@@ -187,7 +189,6 @@ def plot_lane_traces(run_dir, out_dir=None) -> list[Path]:
     seed of every agent is overlaid. Writes ``<out_dir>/fig28_lane_traces.png`` (default
     ``out_dir`` = ``run_dir``) and returns ``[path]``.
     """
-    plt = _plt()
     run_dir = Path(run_dir)
     if (run_dir / "lane_traces.csv").exists():
         info = run_dir / "run_info.json"
@@ -204,26 +205,21 @@ def plot_lane_traces(run_dir, out_dir=None) -> list[Path]:
         raise FileNotFoundError(f"plot_lane_traces: no lane_traces.csv in or under {run_dir}")
     traces = {name: _read_traces(p) for name, p in sources.items()}
     roads = sorted({r for t in traces.values() for r in t})
-    ncol = min(3, len(roads))
-    nrow = (len(roads) + ncol - 1) // ncol
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 2.6 * nrow), squeeze=False)
-    for ax, road in zip(axes.flat, roads):
+    colors = {name: f"C{i % 10}" for i, name in enumerate(traces)}
+    fig, axes = panel_grid(len(roads), cols=3, width=4.0, height=2.7)
+    for ax, road in zip(axes, roads):
         for name, t in traces.items():
             if road in t:
-                ax.plot(np.arange(len(t[road])), t[road], lw=1.0, label=name)
+                ax.plot(np.arange(len(t[road])) * STEP_S, t[road], lw=1.0, color=colors[name],
+                        label=name)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylim(-1.05, 1.05)
         ax.set_title(road, fontsize=9)
-        ax.set_xlabel("step (0.1 s)", fontsize=8)
-        ax.set_ylabel("alpha", fontsize=8)
+        ax.set_xlabel("time (s)", fontsize=8)
+        ax.set_ylabel("lane centeredness α", fontsize=8)
         ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[len(roads):]:
-        ax.axis("off")
-    axes.flat[0].legend(fontsize=6)
-    fig.tight_layout()
+        ax.grid(alpha=0.3)
+    outside_legend(fig, axes, title="agent")
     out = Path(out_dir) if out_dir is not None else run_dir
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "fig28_lane_traces.png"
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return [path]
+    return [save(fig, out / LANE_TRACES_FIGURE, "Fig. 28: lane centeredness in the final "
+                                                  "evaluation", dpi=90)]
