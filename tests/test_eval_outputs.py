@@ -86,7 +86,8 @@ def test_trace_and_summary_round_trip(tmp_path):
         read_summary_csv(tmp_path / "bad.csv")
 
 
-def test_evaluate_writes_tables_and_nontrivial_plots(tmp_path):
+def test_evaluate_writes_tables_and_nontrivial_plots(tmp_path, monkeypatch):
+    saved = _saved_figures(monkeypatch)
     cfg = OmegaConf.structured(EvaluateConfig(
         policy=PurePursuitPolicyConfig(), duration_s=20.0, workers=1, progress=False,
         grid=GridConfig(roads=["rectangle_round", "rectangle_round-D"], max_speeds=[0.4],
@@ -100,6 +101,61 @@ def test_evaluate_writes_tables_and_nontrivial_plots(tmp_path):
                 tmp_path / "runs" / "PP-0.4-CCW__rectangle_round-D_trajectory.png"]:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert png.stat().st_size > 5_000, png
+    assert len(saved) == 3 and all(f["problems"] == [] for f in saved)
+
+
+LONG_TITLE = ("GVF-BCQ-0.4-CCW-D on rectangle_round-D: reward/s 2.741, |α| 0.124, emergency stop "
+              "at 21.5 s")
+
+
+def _saved_figures(monkeypatch) -> list:
+    """For every figure saved from now on, in order: its suptitle's text and bounding box,
+    the figure's box (pixels) and :func:`layout_problems`, taken just after the save."""
+    import matplotlib.figure
+    from gvfrl.evaluation.figures import layout_problems
+    saved, orig = [], matplotlib.figure.Figure.savefig
+
+    def savefig(fig, *args, **kwargs):
+        out = orig(fig, *args, **kwargs)
+        t = fig._suptitle
+        saved.append({"title": t.get_text(), "fig": fig.bbox.frozen(),
+                      "box": t.get_window_extent(fig.canvas.get_renderer()),
+                      "problems": layout_problems(fig, draw=False)})
+        return out
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    return saved
+
+
+def test_long_trajectory_title_lies_inside_the_figure(tmp_path, monkeypatch):
+    from gvfrl.evaluation.plots import road_geometry, trajectory_figure
+    centre, _, _ = road_geometry("rectangle_round-D")
+    trace = {"x": centre[:40, 0], "y": centre[:40, 1], "alpha": np.linspace(0.0, 1.0, 40)}
+    saved = _saved_figures(monkeypatch)
+    trajectory_figure(trace, "rectangle_round-D", tmp_path / "t.png", LONG_TITLE, stopped=True)
+    (fig,) = saved
+    box, fbox = fig["box"], fig["fig"]
+    assert fbox.x0 <= box.x0 and box.x1 <= fbox.x1 and fbox.y0 <= box.y0 and box.y1 <= fbox.y1
+    assert fig["title"].replace("\n", " ") == LONG_TITLE  # wrapped, nothing dropped
+    assert fig["problems"] == []
+
+
+def test_layout_problems_finds_cut_titles_and_legends_over_data():
+    import matplotlib.pyplot as plt
+    from gvfrl.evaluation.figures import layout_problems, outside_legend, save, wrap_title
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1], [0, 1], label="data")
+    ax.set_title("x" * 120)  # far wider than 4 inches
+    ax.legend(loc="center")
+    found = layout_problems(fig)
+    assert len(found) == 2 and "extends outside the figure" in found[0] and "legend" in found[1]
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
+    ax.plot([0, 1], [0, 1], label="data")
+    outside_legend(fig, [ax])
+    fig.suptitle(wrap_title("word " * 30, 4, 11), fontsize=11)
+    assert layout_problems(fig) == []
+    plt.close(fig)
+    assert all(len(line) <= 42 for line in wrap_title("word " * 30, 4, 11).split("\n"))
 
 
 def _compose(overrides):

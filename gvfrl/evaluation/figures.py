@@ -82,8 +82,9 @@ def _overlap(a, b, tol: float) -> bool:
     return (min(a.x1, b.x1) - max(a.x0, b.x0) > tol) and (min(a.y1, b.y1) - max(a.y0, b.y0) > tol)
 
 
-def layout_problems(fig, tol: float = 1.0) -> list[str]:
-    """What a reader would find unreadable in ``fig`` (drawn first), as sentences:
+def layout_problems(fig, tol: float = 1.0, draw: bool = True) -> list[str]:
+    """What a reader would find unreadable in ``fig`` as sentences (``draw``: draw it first,
+    which runs its layout; False for a figure just saved):
 
     * a suptitle, panel title or axis label not wholly inside the figure (cut at an edge);
     * a suptitle or panel title overlapping a panel's data area;
@@ -91,7 +92,8 @@ def layout_problems(fig, tol: float = 1.0) -> list[str]:
 
     ``tol`` is the overlap in pixels that is tolerated. An empty list means none found.
     """
-    fig.canvas.draw()
+    if draw:
+        fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     box = fig.bbox
     panels = _panels(fig)
