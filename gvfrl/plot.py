@@ -155,11 +155,15 @@ def _describe(path: Path, root: Path) -> tuple[str, str]:
     if parent.name == "aggregate" and path.suffix == ".png":
         return "scalar", f"one scalar over the sweep: {path.stem}"
     if name == "tables.md":
-        return "evaluation", "performance, jerk and emergency-stop tables"
+        from gvfrl.evaluation.outputs import SUMMARY_FILE
+        which = "" if (parent / SUMMARY_FILE).exists() else ", all methods"
+        return "evaluation", f"performance, jerk and emergency-stop tables{which}"
     if name.startswith("distributions_"):
         road, _, direction = path.stem.removeprefix("distributions_").rpartition("_")
+        from gvfrl.evaluation.outputs import SUMMARY_FILE
+        which = "" if (parent / SUMMARY_FILE).exists() else ", all methods side by side"
         return "evaluation", (f"distributions of α, β, speed and actions (Figs. 16-19), "
-                              f"{road} {direction.upper()}")
+                              f"{road} {direction.upper()}{which}")
     if name.endswith("_trajectory.png"):
         return "evaluation", f"trajectory of {name.removesuffix('_trajectory.png')}"
     return "run", name

@@ -177,6 +177,7 @@ def torcs_sweep(tmp_path_factory):
     return root, rec
 
 
+@pytest.mark.slow
 def test_torcs_sweep_figure_set_panels_and_index(torcs_sweep):
     root, rec = torcs_sweep
     pngs = {p.relative_to(root).as_posix() for p in root.rglob("*.png")}
@@ -204,6 +205,7 @@ def test_torcs_sweep_figure_set_panels_and_index(torcs_sweep):
     assert index.index("## Sweeps (mean ± std over seeds)") < index.index("## Runs")
 
 
+@pytest.mark.slow
 def test_torcs_sweep_plots_mean_and_std_over_seeds(torcs_sweep):
     root, rec = torcs_sweep
     fig24 = rec.figs[root / "figures/fig24_episode_length.png"]["panels"]

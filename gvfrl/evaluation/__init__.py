@@ -4,7 +4,8 @@
 * :mod:`.policies`: the :class:`DrivingPolicy` protocol, adapters and :func:`make_policy`.
 * :mod:`.runner`: one run / a grid of runs (parallel, reproducible under a seed).
 * :mod:`.outputs`, :mod:`.tables`, :mod:`.plots`: CSVs, Markdown tables, PNG figures.
-* :mod:`.curves`: training-curve and multirun plots of the plot app.
+* :mod:`.curves`, :mod:`.torcs_plots`, :mod:`.figures`: training curves, multirun and TORCS
+  sweep figures (Figs. 23-28) of the plot app, and their shared layout.
 * :mod:`.config`: the Hydra schemas of ``python -m gvfrl.evaluate``.
 
 See docs/evaluation.md.

@@ -191,8 +191,9 @@ def training_panels(names) -> list[tuple[str, list[str]]]:
     """(title, scalars) of the training figure's panels, in reading order.
 
     Every training scalar (not ``eval_*``) has its own panel except the per-GVF TD errors
-    (``[train_]td_error_<gvf>`` and their mean), which share one. Order: losses, TD errors,
-    behavior discriminator, rho_bar, the rest (alphabetical within each).
+    (``[train_]td_error_<gvf>`` and their mean), which share one. Order: by the folder part
+    of the name (``gvf/``, ``bcq/`` in a sweep), then losses, TD errors, behavior
+    discriminator, rho_bar, the rest (alphabetical within each).
     """
     train = sorted(n for n in names if not _base(n).startswith("eval_"))
     td = [n for n in train if _base(n).startswith("td_error")]
@@ -200,7 +201,8 @@ def training_panels(names) -> list[tuple[str, list[str]]]:
     if td:
         title = LABELS["td_error"] if len(td) > 1 else scalar_label(td[0])
         panels.append((title, td))
-    return sorted(panels, key=lambda p: (_panel_rank(p[1][0]), p[1][0]))
+    return sorted(panels, key=lambda p: (p[1][0].rpartition("/")[0], _panel_rank(p[1][0]),
+                                         p[1][0]))
 
 
 def evaluation_metrics(names) -> dict[str, dict[str, str]]:

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from .figures import outside_legend, save  # noqa: E402
 
@@ -67,6 +68,7 @@ def distribution_figure(traces: list[tuple[str, dict]], path, title: str = "") -
             if j == 0:
                 ax.set_ylabel(name, fontsize=8)
             ax.tick_params(labelsize=7)
+            ax.xaxis.set_major_locator(MaxNLocator(5))
     note = "histograms (probability density per unit of the quantity); dashed: the run's mean"
     return save(fig, path, f"{title}\n{note}" if title else note)
 
