@@ -215,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--smooth must be in [0, 1), got {args.smooth}")
     status = 0
     evals_all: list[Path] = []
+    first: list[Path] = []
     for folder in args.folders:
         try:
             written = plot_folder(folder, args.smooth, not args.no_trajectories,
@@ -228,11 +229,14 @@ def main(argv: list[str] | None = None) -> int:
                   f"multirun or summary.csv)", file=sys.stderr)
             status = 2
         evals_all += _evaluation_folders(folder)
+        if folder == args.folders[0]:
+            first = written
         print(f"gvfrl.plot: {folder}: {len(written)} files written, index in "
               f"{Path(folder) / INDEX_FILE}")
     if len(args.folders) > 1 and len(set(evals_all)) > 1:
-        plot_evaluations(sorted(set(evals_all)), args.folders[0], trajectories=False,
-                         per_folder=False)
+        combined = plot_evaluations(sorted(set(evals_all)), args.folders[0], trajectories=False,
+                                    per_folder=False)
+        write_index(args.folders[0], first + combined)
         print(f"gvfrl.plot: combined tables and distributions in {args.folders[0]}")
     return status
 

@@ -141,7 +141,7 @@ def test_long_trajectory_title_lies_inside_the_figure(tmp_path, monkeypatch):
 
 def test_layout_problems_finds_cut_titles_and_legends_over_data():
     import matplotlib.pyplot as plt
-    from gvfrl.evaluation.figures import layout_problems, outside_legend, save, wrap_title
+    from gvfrl.evaluation.figures import layout_problems, outside_legend, wrap_title
     fig, ax = plt.subplots(figsize=(4, 3))
     ax.plot([0, 1], [0, 1], label="data")
     ax.set_title("x" * 120)  # far wider than 4 inches

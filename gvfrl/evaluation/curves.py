@@ -279,8 +279,8 @@ def plot_training(scalars_dir, smooth: float = 0.9, title: str | None = None) ->
     note = (f"faint: raw, solid: EMA {smooth:g}" if smooth > 0 else "raw")
     if full_at is not None:
         note += f"; red dashed: buffer full at step {full_at:g}"
-    return save(fig, scalars_dir.parent / TRAINING_FIGURE,
-                   f"{title or f'Training curves: {scalars_dir.parent}'}\n({note})")
+    title = title or f"Training curves: {scalars_dir.parent}"
+    return save(fig, scalars_dir.parent / TRAINING_FIGURE, f"{title}\n({note})")
 
 
 def plot_run_evaluation(scalars_dir, title: str | None = None) -> Path | None:
@@ -305,8 +305,8 @@ def plot_run_evaluation(scalars_dir, title: str | None = None) -> Path | None:
                     label="mean of the tracks")
         _style(ax, LABELS.get(metric, metric), xlabel)
     outside_legend(fig, axes, title="test track")
-    return save(fig, scalars_dir.parent / EVALUATION_FIGURE,
-                   title or f"Evaluation on the test tracks during training: {scalars_dir.parent}")
+    title = title or f"Evaluation on the test tracks during training: {scalars_dir.parent}"
+    return save(fig, scalars_dir.parent / EVALUATION_FIGURE, title)
 
 
 def _per_scalar_pngs(scalars_dir: Path, scalars: dict, smooth: float) -> list[Path]:
@@ -414,7 +414,8 @@ def mean_std(series) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
 
 
 def aggregate_multirun(folder) -> dict[str, dict[str, dict]]:
-    """{scalar: {group: {"step", "mean", "std", "n"}}} over each group's seeds (:func:`mean_std`)."""
+    """{scalar: {group: {"step", "mean", "std", "n"}}} over each group's seeds
+    (:func:`mean_std`)."""
     groups: dict[str, list[dict]] = {}
     for run in multirun_runs(folder):
         groups.setdefault(group_key(read_overrides(run)), []).append(_run_scalars(run))
