@@ -1,6 +1,6 @@
 """Curves of the TORCS-like runs: mean +- std over seeds (Figs. 23-27) and lane traces (Fig. 28).
 
-A *run directory* is what :func:`gvfrl.agents.ddpg.train` writes: ``run_info.json`` (name,
+A *run directory* is what :func:`gvfrl.agents.ddpg_trainer.train` writes: ``run_info.json`` (name,
 agent, seed), ``ddpg/scalars/<name>.csv`` (TorchRL CSVLogger, ``step,value`` rows; step =
 environment frames), ``lane_traces.csv`` and ``summary.json`` once finished. A *multirun
 directory* is any folder holding run directories at any depth (Hydra's
