@@ -88,13 +88,7 @@ def _mark_done(path: Path, info: dict) -> None:
     (path / "DONE").write_text(json.dumps(info, indent=2))
 
 
-def _runtime(cfg) -> dict:
-    """The run options every trainer takes: device, compile, cudagraphs."""
-    return {"device": cfg.get("device", "auto"), "compile": bool(cfg.get("compile", False)),
-            "cudagraphs": bool(cfg.get("cudagraphs", False))}
-
-
-def _prepare(trainer, cfg, folder: Path, what: str):
+def _resume_or_refuse(trainer, cfg, folder: Path, what: str) -> None:
     """Resume (``resume=true``) or refuse to overwrite an existing run."""
     if cfg.resume:
         trainer.resume()
@@ -103,70 +97,47 @@ def _prepare(trainer, cfg, folder: Path, what: str):
                               "another out_dir")
 
 
-def train_gvf(cfg, ds, out: Path):
-    """Stage 1: GVF predictor + discriminator; returns the trainer (finished)."""
-    import dataclasses
-    from .agents.offline_config import gvf_train_config
-    from .gvf.trainer import GVFTrainer
-    gcfg = gvf_train_config(cfg.algo.gvf, cfg.seed)
-    # the image size is the dataset's, derived here once and saved with the predictor
-    gcfg = dataclasses.replace(gcfg, image_hw=tuple(int(v) for v in ds.get("pixels").shape[-2:]))
-    gdir = out / "gvf"
-    trainer = GVFTrainer.offline(gcfg, ds, out_dir=gdir, replay_storage=cfg.replay.storage,
-                                 replay_max_fraction=cfg.replay.max_fraction, **_runtime(cfg))
-    _prepare(trainer, cfg, gdir, "GVF")
-    if not (_done(gdir) and trainer.step >= gcfg.total_updates):
-        t0 = time.time()
-        trainer.train(progress=cfg.progress, trace=False)
-        hist = trainer.history[-min(len(trainer.history), 100):]
-        _mark_done(gdir, {"updates": trainer.step, "seconds": time.time() - t0,
-                          "final": {k: sum(float(h[k]) for h in hist) / max(len(hist), 1)
-                                    for k in (hist[0] if hist else {})}})
-    return trainer, gcfg
+def _train(trainer, cfg) -> float:
+    t0 = time.time()
+    trainer.train(progress=cfg.progress, trace=False)
+    return time.time() - t0
 
 
 def run_offline(cfg, out: Path) -> dict:
-    from .agents.offline import (BCQTrainer, ImageTransitions, PsiTable, make_e2e_extractor,
-                                 save_policy)
-    from .agents.offline_config import bcq_train_config
+    """GVF (``algo=gvf``), then BCQ on psi (``gvf_bcq``), or BCQ on pixels (``e2e_bcq``)."""
+    from .agents.builders import make_bcq_trainer, make_gvf_trainer, save_predictor
+    from .agents.offline import save_policy
     from .data.dataset import open_dataset
-    import torch
-    ds, meta = open_dataset(cfg.dataset)
+    ds, _ = open_dataset(cfg.dataset)
     name = cfg.algo.name
     summary: dict = {"algo": name, "dataset": str(cfg.dataset), "rows": int(ds.shape[0])}
+    gvf = None
     if name in ("gvf", "gvf_bcq"):
-        gtrainer, gcfg = train_gvf(cfg, ds, out)
-        summary["gvf"] = json.loads((out / "gvf" / "DONE").read_text())
-        predictor = gtrainer.predictor
-        n_phi = len(gcfg.cumulants) * len(gcfg.gammas)
-        torch.save({"state_dict": predictor.state_dict(), "n_phi": n_phi, "light": gcfg.light,
-                    "gammas": list(gcfg.gammas), "image_hw": list(gcfg.image_hw)},
-                   out / "predictor.pt")
+        gdir = out / "gvf"
+        gvf = make_gvf_trainer(cfg, ds, gdir)
+        _resume_or_refuse(gvf, cfg, gdir, "GVF")
+        if not (_done(gdir) and gvf.step >= gvf.total):  # a finished stage is not redone
+            seconds = _train(gvf, cfg)
+            hist = gvf.history[-min(len(gvf.history), 100):]
+            _mark_done(gdir, {"updates": gvf.step, "seconds": seconds,
+                              "final": {k: sum(float(h[k]) for h in hist) / max(len(hist), 1)
+                                        for k in (hist[0] if hist else {})}})
+        summary["gvf"] = json.loads((gdir / "DONE").read_text())
+        save_predictor(out / "predictor.pt", gvf)
         if name == "gvf":
             return summary
-    bcfg = bcq_train_config(cfg.algo.bcq, cfg.seed)
-    if name == "gvf_bcq":  # the psi table lives where the predictor was trained
-        gen = torch.Generator(device=next(predictor.parameters()).device).manual_seed(cfg.seed)
-    else:
-        gen = torch.Generator().manual_seed(cfg.seed)
-    if name == "gvf_bcq":
-        sampler = PsiTable(ds, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)
-        trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out / "bcq", **_runtime(cfg))
-        spec = {"n_phi": n_phi, "light": gcfg.light, "image_hw": list(gcfg.image_hw),
-                "gammas": list(gcfg.gammas)}
-    else:
-        sampler = ImageTransitions(ds, flip=bcfg.flip, generator=gen)
-        ext = make_e2e_extractor(*ds.get("pixels").shape[-2:], light=bcfg.light)
-        trainer = BCQTrainer(bcfg, sampler, ext.module.out_features, feature_extractor=ext,
-                             out_dir=out / "bcq", **_runtime(cfg))
-        spec = {"image_hw": list(ds.get("pixels").shape[-2:])}
-    _prepare(trainer, cfg, out / "bcq", "BCQ")
-    t0 = time.time()
-    trainer.train(progress=cfg.progress, trace=False)
-    spec["policy_samples"] = int(cfg.algo.policy_samples)
-    save_policy(out / "policy.pt", name, trainer, predictor if name == "gvf_bcq" else None, spec)
-    summary["bcq"] = {"updates": trainer.step, "seconds": time.time() - t0}
+    bcq, spec = make_bcq_trainer(cfg, ds, out / "bcq", gvf if name == "gvf_bcq" else None)
+    _resume_or_refuse(bcq, cfg, out / "bcq", "BCQ")
+    seconds = _train(bcq, cfg)
+    save_policy(out / "policy.pt", name, bcq, gvf.predictor if gvf is not None else None, spec)
+    summary["bcq"] = {"updates": bcq.step, "seconds": seconds}
     return summary
+
+
+def run_online(cfg, out: Path) -> dict:
+    """GVF-DDPG and the DDPG baselines (TORCS-like): :func:`gvfrl.agents.ddpg_trainer.train`."""
+    from .agents.ddpg_trainer import train as train_online
+    return train_online(cfg)
 
 
 def run(cfg) -> dict:
@@ -178,13 +149,7 @@ def run(cfg) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     name = cfg.algo.name
     t0 = time.time()
-    if name in OFFLINE:
-        summary = run_offline(cfg, out)
-    else:
-        if importlib.util.find_spec("gvfrl.agents.ddpg") is None:
-            raise ValueError(f"algo.name {name!r}: unknown (offline: {OFFLINE})")
-        from .agents.ddpg_trainer import train as train_ddpg
-        summary = train_ddpg(cfg)
+    summary = run_offline(cfg, out) if name in OFFLINE else run_online(cfg, out)
     summary = dict(summary or {})
     summary["wall_seconds"] = time.time() - t0
     (out / "train_summary.json").write_text(json.dumps(summary, indent=2, default=str))

@@ -1,0 +1,71 @@
+"""``make_*`` factories of the train app (TorchRL sota-implementations' ``utils.py``).
+
+Each builds one learner from the composed Hydra config (``cfg``: the ``train`` config) and the
+run folder; :mod:`gvfrl.train` then reads top to bottom: build, resume, train, save.
+Values derived from the data are derived here once and travel with the artifacts: the image
+size is the dataset's, and the predictor's description (:func:`predictor_spec`) is stored in
+``predictor.pt`` and in the policy file, from which evaluation rebuilds everything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import torch
+
+__all__ = ["runtime_options", "make_gvf_trainer", "predictor_spec", "save_predictor", "make_bcq_trainer"]
+
+
+def runtime_options(cfg) -> dict:
+    """The run options every trainer takes: ``device``, ``compile``, ``cudagraphs``."""
+    return {"device": cfg.get("device", "auto"), "compile": bool(cfg.get("compile", False)),
+            "cudagraphs": bool(cfg.get("cudagraphs", False))}
+
+
+def make_gvf_trainer(cfg, dataset, out_dir: Path):
+    """The offline GVF trainer of ``algo.gvf`` on ``dataset`` (image size read from it)."""
+    from ..gvf.trainer import GVFTrainer
+    from .offline_config import gvf_train_config
+    gcfg = gvf_train_config(cfg.algo.gvf, cfg.seed)
+    gcfg = dataclasses.replace(gcfg, image_hw=tuple(int(v) for v in dataset.get("pixels").shape[-2:]))
+    replay = cfg.get("replay") or {}
+    return GVFTrainer.offline(gcfg, dataset, out_dir=out_dir, replay_storage=replay.get("storage", "auto"),
+                              replay_max_fraction=replay.get("max_fraction", 0.8), **runtime_options(cfg))
+
+
+def predictor_spec(trainer) -> dict:
+    """What rebuilds a trained predictor: prediction count (the psi width is it + 3), size,
+    discounts, cumulants, image size; derived once, from the trainer's config."""
+    c = trainer.config
+    return {"n_phi": len(c.cumulants) * len(c.gammas), "light": bool(c.light), "gammas": list(c.gammas),
+            "cumulants": list(c.cumulants), "image_hw": list(c.image_hw)}
+
+
+def save_predictor(path: Path, trainer) -> Path:
+    """``predictor.pt``: the predictor's state dict and :func:`predictor_spec`."""
+    from ..training import save_atomic
+    return save_atomic({"state_dict": trainer.predictor.state_dict(), **predictor_spec(trainer)}, path)
+
+
+def make_bcq_trainer(cfg, dataset, out_dir: Path, gvf_trainer=None):
+    """BCQ of ``algo.bcq``: on psi of the trained predictor (GVF-BCQ, ``gvf_trainer`` given) or
+    on pixels (E2E-BCQ). Returns the trainer and the policy file's spec."""
+    from .offline import BCQTrainer, ImageTransitions, PsiTable, make_e2e_extractor
+    from .offline_config import bcq_train_config
+    bcfg = bcq_train_config(cfg.algo.bcq, cfg.seed)
+    if gvf_trainer is not None:  # the psi table lives where the predictor was trained
+        predictor = gvf_trainer.predictor
+        gen = torch.Generator(device=next(predictor.parameters()).device).manual_seed(cfg.seed)
+        sampler = PsiTable(dataset, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)
+        trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out_dir, **runtime_options(cfg))
+        spec = predictor_spec(gvf_trainer)
+    else:
+        sampler = ImageTransitions(dataset, flip=bcfg.flip, generator=torch.Generator().manual_seed(cfg.seed))
+        hw = [int(v) for v in dataset.get("pixels").shape[-2:]]
+        ext = make_e2e_extractor(*hw, light=bcfg.light)
+        trainer = BCQTrainer(bcfg, sampler, ext.module.out_features, feature_extractor=ext, out_dir=out_dir,
+                             **runtime_options(cfg))
+        spec = {"image_hw": hw}
+    spec["policy_samples"] = int(cfg.algo.policy_samples)
+    return trainer, spec
