@@ -1,12 +1,18 @@
 """The camera road-world simulation behind both gymnasium environments.
 
 A :class:`CameraSim` owns one world (road + texture), a vehicle, a camera and the image
-effects (camera shake in turns, brightness variation, sensor noise). It knows nothing of
-gymnasium: the collector (bags), the evaluator and the envs all drive it.
+effects (camera shake in turns, exposure changes, motion blur, the robot's shadow, specular
+glare, sensor noise). It knows nothing of gymnasium: the collector (bags), the evaluator and
+the envs all drive it. The static room (lighting, carpet seams, clutter) is baked into the
+world's texture by :func:`gvfrl.sim.scene.dress_world`; the effects here are per frame and
+cheap: scalars, a stored mask per shadow direction, a small region for the glare, one box
+blur.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -23,6 +29,171 @@ _BANK_PAD = 32
 _SHAKE_CLIP = 0.03  # rad: shake pitch/roll limit (keeps the shaken grid inside the margin)
 _NOISE_BIAS = 128  # noise banks are stored as uint8 noise + bias (noise clipped to +-127)
 _SAMPLING = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR}
+_SHADOW_BINS = 64  # robot shadow directions (stored masks)
+_ROBOT_BOX = (0.254, 0.215)  # m, half length and half width of the Jackal's body
+_ROBOT_HEIGHT = 0.3  # m, height of the body and camera mount that casts the shadow
+_SHADOW_SOFT = 0.03  # m, penumbra of the robot's shadow
+_GLARE_FLOOR = 150.0  # gray level above which a pixel shines (the tape, not the carpet)
+_FIELD_GRIDS: dict = {}
+
+
+def _rows_per_metre(camera: CameraModel, crop: CropSpec) -> float:
+    """Sensor rows the floor at the centre of the policy region moves per metre the vehicle
+    drives forward (the vertical motion blur's scale)."""
+    u0, v0, w, h = crop.region(camera)
+    vc = v0 + h / 2.0
+    g = PixelGrid(camera, np.array([camera.cx, camera.cx + 1]), np.array([vc, vc + 1.0]))
+    dX = abs(float(g.xy[1, 0, 0] - g.xy[0, 0, 0]))
+    return 1.0 / dX if dX > 0 else 0.0
+
+
+@functools.lru_cache(maxsize=64)
+def _centred_box(k: int) -> np.ndarray:
+    """A box filter of length ``k`` px centred on the pixel: ``k`` taps for odd ``k``,
+    ``k + 1`` taps with half-weight ends for even ``k`` (float32, sums to 1)."""
+    if k % 2:
+        return np.full(k, 1.0 / k, np.float32)
+    ker = np.full(k + 1, 1.0 / k, np.float32)
+    ker[0] = ker[-1] = 0.5 / k
+    return ker
+
+
+class _FieldGrid:
+    """Ground points (vehicle frame, m) at which the shadow and glare are evaluated: the
+    policy image's pixel centres (the mean of each pixel's samples), or for the sensor frame
+    a grid every ``step`` sensor px (upsampled to the frame)."""
+
+    def __init__(self, camera: CameraModel, xy: np.ndarray, step: int, u0: float, du: float,
+                 v0: float, dv: float):
+        self.camera = camera
+        self.xy = xy.astype(np.float32)
+        self.step = step
+        self.u0, self.du, self.v0, self.dv = u0, du, v0, dv  # grid index -> sensor px
+        ok = self.xy[..., 0] < 1e6
+        X = self.xy[..., 0][ok]
+        self.x_min, self.x_max = (float(X.min()), float(X.max())) if X.size else (0.0, 0.0)
+        slope = np.abs(self.xy[..., 1][ok]) / np.maximum(X, 1e-3)
+        self.slope = float(slope.max()) if X.size else 0.0
+        self._masks: dict = {}
+        # local scale at the centre column: grid rows per m of floor along X, and grid columns
+        # per m across the floor divided by X (the lateral scale falls as 1 / X)
+        mid = self.xy.shape[1] // 2
+        Xc = self.xy[:, mid, 0].astype(np.float64)
+        seen = Xc < 1e6
+        dX = np.abs(np.gradient(np.where(seen, Xc, np.nan)))
+        self.rows_per_m = np.where(seen & (dX > 0), 1.0 / np.where(dX > 0, dX, 1.0), 0.0)
+        dY = np.abs(self.xy[:, mid + 1, 1].astype(np.float64) - self.xy[:, mid, 1])
+        self.cols_per_m = np.where(seen & (dY > 0), 1.0 / (np.where(dY > 0, dY, 1.0)
+                                                           * np.where(seen, Xc, 1.0)), 0.0)
+
+    @classmethod
+    def policy(cls, camera, crop, grid: PixelGrid) -> "_FieldGrid":
+        ss = int(round(crop.factor / grid.du))
+        h, w = grid.shape
+        xy = grid.xy.reshape(h // ss, ss, w // ss, ss, 2).astype(np.float64)
+        far = (xy >= 1e6).any(axis=(1, 3))
+        mean = xy.mean(axis=(1, 3))
+        mean[far] = 1e7
+        f = crop.factor
+        # output pixel j's centre: the mean of its ss samples (sensor px)
+        u_first = grid.u0 + grid.margin[1] * grid.du + (ss - 1) * grid.du / 2.0
+        v_first = grid.v0 + grid.margin[0] * grid.dv + (ss - 1) * grid.dv / 2.0
+        return cls(camera, mean, 1, u_first, f, v_first, f)
+
+    @classmethod
+    def sensor(cls, camera, step: int) -> "_FieldGrid":
+        us = np.arange(camera.width // step) * step + (step - 1) / 2.0
+        vs = np.arange(camera.height // step) * step + (step - 1) / 2.0
+        return cls(camera, PixelGrid(camera, us, vs).xy, step, us[0], step, vs[0], step)
+
+    def sees(self, X: float, Y: float, pad: float) -> bool:
+        """Whether a floor point (vehicle frame, m) lies near the visible ground."""
+        return self.x_min - pad <= X <= self.x_max + pad and abs(Y) <= self.slope * X + pad
+
+    def stored_shadow_mask(self, k: int, elevation: float, depth: float):
+        """:meth:`shadow_mask` of direction bin ``k`` (of ``_SHADOW_BINS``), computed once."""
+        key = (k, elevation, depth)
+        if key not in self._masks:
+            self._masks[key] = self.shadow_mask(2 * math.pi * k / _SHADOW_BINS, elevation, depth)
+        return self._masks[key]
+
+    def shadow_mask(self, psi: float, elevation: float, depth: float):
+        """uint8 mask (255 = lit) of the robot's shadow, cast away from a light at bearing
+        ``psi`` (rad, vehicle frame) and ``elevation`` (rad); None when none of it is seen.
+        The shadow is the body's footprint swept by ``h / tan(elevation)`` away from the
+        light, with a soft edge."""
+        hx, hy = _ROBOT_BOX
+        box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        d = -_ROBOT_HEIGHT / math.tan(elevation) * np.array([math.cos(psi), math.sin(psi)])
+        hull = cv2.convexHull(np.vstack([box, box + d]).astype(np.float32))[:, 0].astype(float)
+        # signed distance to a convex polygon: the largest outward edge distance
+        a, b = hull, np.roll(hull, -1, axis=0)
+        e = b - a
+        area = np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])
+        n = np.stack([e[:, 1], -e[:, 0]], 1) * (1.0 if area > 0 else -1.0)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        xy = self.xy.astype(np.float64)
+        sd = np.max(xy @ n.T - np.sum(n * a, axis=1), axis=-1)
+        inside = 1.0 / (1.0 + np.exp(np.clip(sd / _SHADOW_SOFT, -50, 50)))
+        mask = 1.0 - depth * inside
+        if mask.min() > 0.998:
+            return None
+        return np.clip(np.round(255.0 * mask), 0, 255).astype(np.uint8)
+
+    def project(self, X: float, Y: float) -> tuple[float, float]:
+        """Grid (column, row) where the floor point (X, Y) (vehicle frame, m) is seen: the
+        camera model of :class:`PixelGrid` run forwards (pinhole, then the division model's
+        distortion solved for the distorted radius)."""
+        cam = self.camera
+        cp, sp = math.cos(cam.pitch), math.sin(cam.pitch)
+        px, py, pz = X - cam.mount_x, Y, -cam.mount_height
+        zc = px * cp - pz * sp  # along the optical axis
+        if zc <= 1e-6:
+            return -1e9, -1e9
+        xu, yu = -py / zc, (-px * sp - pz * cp) / zc
+        ru = math.hypot(xu, yu)
+        k = cam.k1
+        if ru > 0 and k != 0:
+            disc = 1.0 - 4.0 * k * ru * ru
+            if disc < 0:
+                return -1e9, -1e9
+            rd = (1.0 - math.sqrt(disc)) / (2.0 * k * ru)
+            xu, yu = xu * rd / ru, yu * rd / ru
+        u, v = cam.cx + cam.f * xu, cam.cy + cam.f * yu
+        return (u - self.u0) / self.du, (v - self.v0) / self.dv
+
+    def spots(self, spots, radius: float):
+        """Gaussian spots of std ``radius`` m on the floor at points (vehicle frame), drawn in
+        grid coordinates: each is projected into the grid and given the grid's local scale
+        there (px per m across and along the floor at the centre column), as a separable
+        Gaussian cut at 3 std. Returns (weights float32, (r0, r1, c0, c1)) of the region
+        they cover, or (None, None) when none is in view."""
+        h, w = self.xy.shape[:2]
+        blobs = []
+        for X, Y in spots:
+            cc, rc = self.project(X, Y)
+            if not (-1.0 <= rc <= h and -w <= cc <= 2 * w):
+                continue
+            row = min(max(int(rc), 0), h - 1)
+            sr, sc = radius * self.rows_per_m[row], radius * self.cols_per_m[row] * X
+            if sr <= 0:
+                continue
+            r0, r1 = max(int(rc - 3 * sr), 0), min(int(rc + 3 * sr) + 2, h)
+            c0, c1 = max(int(cc - 3 * sc), 0), min(int(cc + 3 * sc) + 2, w)
+            if r0 < r1 and c0 < c1:
+                blobs.append((rc, cc, sr, sc, r0, r1, c0, c1))
+        if not blobs:
+            return None, None
+        r0, r1 = min(b[4] for b in blobs), max(b[5] for b in blobs)
+        c0, c1 = min(b[6] for b in blobs), max(b[7] for b in blobs)
+        rows, cols = np.arange(r0, r1, dtype=np.float32), np.arange(c0, c1, dtype=np.float32)
+        wt = np.zeros((r1 - r0, c1 - c0), np.float32)
+        for rc, cc, sr, sc, *_ in blobs:
+            zr, zc = (rows - rc) / sr, (cols - cc) / sc
+            gr = np.where(np.abs(zr) <= 3, np.exp(-0.5 * zr * zr), 0.0)
+            gc = np.where(np.abs(zc) <= 3, np.exp(-0.5 * zc * zc), 0.0)
+            wt += np.outer(gr, gc)
+        return wt, (r0, r1, c0, c1)
 
 
 def shake_margin(camera: CameraModel, crop: CropSpec, supersample: int,
@@ -41,22 +212,54 @@ def shake_margin(camera: CameraModel, crop: CropSpec, supersample: int,
 
 @dataclass(frozen=True)
 class ImageEffects:
-    """Per-frame image effects.
+    """Per-frame image effects. The fields after ``noise_std`` default to off (the TORCS-like
+    world); :meth:`jackal` gives the Jackal's defaults (docs/simulator.md).
 
     shake: scale of the camera shake while turning (multiplies the surface's ``shake``,
     rad of pitch/roll per rad/s of yaw rate); brightness_std: std of the per-episode gain;
     brightness_drift: std of the per-step gain random walk; noise_std: sensor noise std
     (gray levels) at sensor resolution (the policy image gets it reduced by its downsampling).
+    exposure_jump_hz: rate of sudden exposure changes (Hz, Poisson); exposure_jump_std: std
+    of a jump's relative gain change; exposure_tau_s: time constant (s) with which the
+    auto-exposure brings a jump back.
+    motion_blur_s: exposure time (s): the image is box-blurred over the camera's motion in
+    that time (yaw rate -> horizontal, forward speed -> vertical, in px at the image centre).
+    robot_shadow: fraction of the window light the robot's body blocks in its shadow (needs a
+    dressed world). glare: strength of the lamps' specular reflection on bright (tape) pixels
+    (needs a dressed world); glare_radius: its Gaussian std on the floor (m).
     """
 
     shake: float = 1.0
     brightness_std: float = 0.06
     brightness_drift: float = 0.005
     noise_std: float = 2.0
+    exposure_jump_hz: float = 0.0
+    exposure_jump_std: float = 0.0
+    exposure_tau_s: float = 1.5
+    motion_blur_s: float = 0.0
+    robot_shadow: float = 0.0
+    glare: float = 0.0
+    glare_radius: float = 0.05
 
     @classmethod
     def none(cls) -> "ImageEffects":
         return cls(shake=0.0, brightness_std=0.0, brightness_drift=0.0, noise_std=0.0)
+
+    @classmethod
+    def jackal(cls, **overrides) -> "ImageEffects":
+        """The Jackal defaults: every condition on (docs/simulator.md quotes their source)."""
+        kw = dict(exposure_jump_hz=0.05, exposure_jump_std=0.15, motion_blur_s=0.03,
+                  robot_shadow=0.8, glare=0.9)
+        kw.update(overrides)
+        return cls(**kw)
+
+    def validate(self, where: str = "effects") -> None:
+        """Raise a ValueError naming the field for a negative value."""
+        for name, v in dataclasses.asdict(self).items():
+            if v < 0:
+                raise ValueError(f"{where}.{name} must be >= 0, got {v}")
+        if self.exposure_tau_s <= 0 or self.glare_radius <= 0:
+            raise ValueError(f"{where}: exposure_tau_s and glare_radius must be > 0")
 
 
 @dataclass
@@ -119,8 +322,13 @@ class CameraSim:
         self.rng = np.random.default_rng()
         self.index = 0
         self.gain = 1.0
+        self.exposure = 0.0  # relative gain of the current exposure jump (decays to 0)
         self.shake = (0.0, 0.0)
         self._banks: dict = {}
+        effects.validate()
+        self.dt = 1.0 / vehicle.p.control_hz
+        self._fields = {True: None, False: None}  # where shadow and glare are evaluated
+        self._rows_per_m = _rows_per_metre(camera, crop)
 
     # -- state ---------------------------------------------------------------------------------
     @property
@@ -145,6 +353,7 @@ class CameraSim:
         self.index = int(self.road.nearest_index(np.array([[x, y]]))[0])
         e = self.effects
         self.gain = 1.0 + (rng.normal(0.0, e.brightness_std) if e.brightness_std else 0.0)
+        self.exposure = 0.0
         self.shake = (0.0, 0.0)
         return self.labels()
 
@@ -156,6 +365,11 @@ class CameraSim:
         e = self.effects
         if e.brightness_drift:
             self.gain = min(1.4, max(0.6, self.gain + self.rng.normal(0.0, e.brightness_drift)))
+        if e.exposure_jump_hz:
+            self.exposure *= math.exp(-self.dt / e.exposure_tau_s)
+            if self.rng.random() < 1.0 - math.exp(-e.exposure_jump_hz * self.dt):
+                self.exposure = max(-0.5, min(0.5, self.exposure
+                                              + self.rng.normal(0.0, e.exposure_jump_std)))
         amp = e.shake * self.world.surface.shake * abs(self.vehicle.omega)
         if amp > 0:
             c = _SHAKE_CLIP
@@ -191,17 +405,135 @@ class CameraSim:
                          [-s, c, s * cx + (1 - c) * cy + cam.f * pitch]])
 
     def _finish(self, img: np.ndarray, to_policy: bool) -> np.ndarray:
-        """Brightness gain and sensor noise in one saturating pass (the shake is applied
-        before, in the geometry): ``out = sat(gain * img + noise)``."""
+        """The light effects on the rendered scene, then the camera's: robot shadow, glare,
+        motion blur, then exposure gain and sensor noise in one saturating pass (the shake is
+        applied before, in the geometry): ``out = sat(gain * blur(lit(img)) + noise)``."""
+        scene = self.world.scene
+        if scene is not None:
+            img = self._robot_shadow(img, to_policy, scene)
+            img = self._glare(img, to_policy, scene)
+        img = self._motion_blur(img, to_policy)
+        gain = self.gain * (1.0 + self.exposure)
         if self.effects.noise_std > 0:
             bank = self._noise_bank(img.shape, to_policy)
             k = int(self.rng.random() * _BANK_PAD * _BANK_PAD)  # one draw: both offsets
             dy, dx = divmod(k, _BANK_PAD)
             view = bank[dy:dy + img.shape[0], dx:dx + img.shape[1]]
-            return cv2.addWeighted(img, self.gain, view, 1.0, -float(_NOISE_BIAS))
-        if self.gain != 1.0:
-            return cv2.convertScaleAbs(img, alpha=self.gain)
+            return cv2.addWeighted(img, gain, view, 1.0, -float(_NOISE_BIAS))
+        if gain != 1.0:
+            return cv2.convertScaleAbs(img, alpha=gain)
         return img
+
+    # -- light and camera effects (per frame) ---------------------------------------------------
+    def _field_grid(self, to_policy: bool) -> "_FieldGrid":
+        fg = self._fields[to_policy]
+        if fg is None:  # shared by every sim with the same camera (with its stored masks)
+            key = (self.camera, self.crop, self.supersample, to_policy)
+            fg = _FIELD_GRIDS.get(key)
+            if fg is None:
+                fg = _FIELD_GRIDS[key] = (
+                    _FieldGrid.policy(self.camera, self.crop, self._policy_grid) if to_policy
+                    else _FieldGrid.sensor(self.camera, self.crop.factor))
+            self._fields[to_policy] = fg
+        return fg
+
+    def shadow_bin(self) -> int:
+        """The robot shadow's direction bin: the window's bearing in the vehicle frame,
+        rounded to 1/64 turn (symmetric about 0, so the mirrored pose takes the mirrored bin)."""
+        psi = self.world.scene.window_azimuth - self.vehicle.yaw
+        return int(round(psi / (2 * math.pi / _SHADOW_BINS))) % _SHADOW_BINS
+
+    def _robot_shadow(self, img: np.ndarray, to_policy: bool, scene) -> np.ndarray:
+        """Multiply by the stored shadow mask of the current direction bin (if it is seen)."""
+        depth = self.effects.robot_shadow * scene.window_share
+        if depth <= 0:
+            return img
+        mask = self._field_grid(to_policy).stored_shadow_mask(
+            self.shadow_bin(), scene.window_elevation, depth)
+        if mask is None:
+            return img
+        if not to_policy:
+            mask = cv2.resize(mask, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_LINEAR)
+        if img.ndim == 3:
+            mask = cv2.merge([mask] * img.shape[2])
+        return cv2.multiply(img, mask, scale=1.0 / 255.0)
+
+    def _glare(self, img: np.ndarray, to_policy: bool, scene) -> np.ndarray:
+        """Add the lamps' specular spots: ``img + glare * w * 2 * max(img - 150, 0)`` with ``w``
+        a Gaussian (std ``glare_radius`` m, cut at 3 std) on the floor around each lamp's
+        mirror point, so only bright (tape) pixels shine; nothing is computed when no spot is
+        in view or no bright texel lies under it."""
+        e = self.effects
+        if e.glare <= 0 or not scene.lamps:
+            return img
+        x, y, yaw = self.pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        cam = (x + self.camera.mount_x * c, y + self.camera.mount_x * s)
+        fg = self._field_grid(to_policy)
+        spots = []
+        q = self.camera.mount_height / (self.camera.mount_height + scene.lamp_height)
+        for lx, ly in scene.lamps:  # the lamp's mirror point (scene.specular_point, inlined)
+            dx = cam[0] + (lx - cam[0]) * q - x
+            dy = cam[1] + (ly - cam[1]) * q - y
+            X, Y = c * dx + s * dy, -s * dx + c * dy  # vehicle frame
+            if fg.sees(X, Y, 3 * e.glare_radius) and self._shines_near(
+                    cam[0] + (lx - cam[0]) * q, cam[1] + (ly - cam[1]) * q, 3 * e.glare_radius):
+                spots.append((X, Y))
+        if not spots:
+            return img
+        w, box = fg.spots(spots, e.glare_radius)
+        if w is None:
+            return img
+        r0, r1, c0, c1 = box
+        if not to_policy:  # the coarse field's region, upsampled to sensor pixels
+            f = fg.step
+            r0, r1, c0, c1 = r0 * f, min(r1 * f, img.shape[0]), c0 * f, min(c1 * f, img.shape[1])
+            if r1 <= r0 or c1 <= c0:
+                return img
+            w = cv2.resize(w, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR)
+        out = img.copy()
+        roi = out[r0:r1, c0:c1].astype(np.float32)
+        if roi.ndim == 3:
+            w = w[..., None]
+        roi += (2.0 * e.glare) * w * np.maximum(roi - _GLARE_FLOOR, 0.0)
+        out[r0:r1, c0:c1] = np.clip(roi + 0.5, 0, 255).astype(np.uint8)
+        return out
+
+    def _shines_near(self, sx: float, sy: float, radius: float) -> bool:
+        """Whether any glossy texel (tape) lies within ``radius`` m (plus a policy pixel's
+        reach) of the world point (sx, sy)."""
+        wd = self.world
+        r = (radius + 0.03) / wd.res
+        c, rw = (sx - wd.x0) / wd.res - 0.5, (wd.y1 - sy) / wd.res - 0.5
+        g = wd.scene.glossy
+        if g is None:
+            return True
+        r0, r1 = max(int(rw - r), 0), min(int(rw + r) + 2, g.shape[0])
+        c0, c1 = max(int(c - r), 0), min(int(c + r) + 2, g.shape[1])
+        return r0 < r1 and c0 < c1 and bool(g[r0:r1, c0:c1].any())
+
+    def blur_kernel(self) -> tuple[int, int]:
+        """(columns, rows) of the motion-blur box in policy pixels: the image moves
+        ``|yaw rate| * t * f`` px sideways and ``v * t * rows_per_m`` px vertically (at the
+        image centre) during the exposure time ``t``; rounded to whole policy pixels."""
+        t = self.effects.motion_blur_s
+        if t <= 0:
+            return 1, 1
+        f = self.crop.factor
+        kx = int(round(abs(self.vehicle.omega) * t * self.camera.f / f))
+        ky = int(round(abs(self.vehicle.v) * t * self._rows_per_m / f))
+        return max(kx, 1), max(ky, 1)
+
+    def _motion_blur(self, img: np.ndarray, to_policy: bool) -> np.ndarray:
+        """Box blur over ``blur_kernel()`` policy pixels (``factor`` times as many sensor
+        pixels on the sensor frame), centred on each pixel (so it does not shift the image)."""
+        kx, ky = self.blur_kernel()
+        if kx == 1 and ky == 1:
+            return img
+        if not to_policy:  # the same blur in sensor pixels
+            kx, ky = kx * self.crop.factor, ky * self.crop.factor
+        return cv2.sepFilter2D(img, -1, _centred_box(kx), _centred_box(ky),
+                               borderType=cv2.BORDER_REPLICATE)
 
     def _noise_bank(self, shape, to_policy: bool) -> np.ndarray:
         """A fixed field of sensor noise (gray levels, stored as uint8 noise + ``_NOISE_BIAS``),

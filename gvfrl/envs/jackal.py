@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..sim.camera import JACKAL_CAMERA, JACKAL_CROP, CameraModel, CropSpec
+from ..sim.scene import SceneConfig, dress_world
 from ..sim.vehicles import Jackal, JackalParams
 from ..sim.worlds import load_world
 from .camera_sim import CameraSim, ImageEffects, Labels
@@ -91,7 +92,11 @@ class JackalLaneEnv(RoadCameraEnv):
         time_limit: episode length (s); the paper's test runs last 300 s.
         start_s, start_offset, start_heading: start pose along the road (m), left of the
             centre (m) and relative to the road direction (rad); ``random_start`` draws them.
-        effects: image effects (None: the defaults); actuation_noise: vehicle noise.
+        effects: per-frame image effects (None: ``ImageEffects.jackal()``, every condition
+            on); actuation_noise: vehicle noise.
+        scene: the room baked into the floor texture (lighting, carpet strips and seams,
+            furniture, clutter; :class:`gvfrl.sim.scene.SceneConfig`, default on); None = the
+            plain taped carpet.
         low_dim: add ``lowdim`` = [alpha, beta] to the observation.
         mirror: drive the mirror image of the world (tests the flip augmentation's premise).
         supersample: policy render supersampling.
@@ -105,17 +110,21 @@ class JackalLaneEnv(RoadCameraEnv):
                  actuation_noise: bool = True, low_dim: bool = False, mirror: bool = False,
                  supersample: int = 2, params: JackalParams = JackalParams(),
                  camera: CameraModel = JACKAL_CAMERA, crop: CropSpec = JACKAL_CROP,
-                 render_mode: str | None = None, envs_dir=None, policy_sampling: str = "nearest"):
+                 render_mode: str | None = None, envs_dir=None, policy_sampling: str = "nearest",
+                 scene: SceneConfig | None = SceneConfig()):
         if max_speed <= 0:
             raise ValueError(f"max_speed must be > 0 m/s, got {max_speed}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         world = load_world("jackal", road, surface=carpet, envs_dir=envs_dir)
+        if scene is not None:
+            world = dress_world(world, scene)
         if mirror:
             world = world.mirrored()
-        vehicle = Jackal(params, yaw_slip=world.surface.yaw_slip)
+        vehicle = Jackal(params, yaw_slip=world.surface.yaw_slip,
+                         yaw_slip_per_speed=world.surface.yaw_slip_per_speed)
         self.sim = CameraSim(world, vehicle, camera, crop, direction,
-                             ImageEffects() if effects is None else effects,
+                             ImageEffects.jackal() if effects is None else effects,
                              actuation_noise, supersample, window_m=0.5,
                              policy_sampling=policy_sampling)
         self.action_low = np.array([-math.pi / 2, 0.0], np.float32)

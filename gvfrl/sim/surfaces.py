@@ -2,7 +2,10 @@
 
 A world definition file names its surface; adding a surface means adding an entry here.
 Colours are BGR 0-255. ``yaw_slip`` is the fraction of the commanded yaw rate a differential
-drive loses on that floor (skid steering on high-friction carpet); ``grip`` scales the lateral
+drive loses on that floor when it creeps (skid steering on high-friction carpet), and
+``yaw_slip_per_speed`` what it loses more per m/s of speed (the slip grows with speed: the
+appendix blames "inaccuracies in the MPC forward model resulting from the friction between
+the wheels and the carpet in the test runs, especially at higher speeds"); ``grip`` scales the lateral
 acceleration a car can hold before it understeers (1 = dry asphalt). ``shake`` scales the
 camera shake while turning (rad of pitch/roll per rad/s of yaw rate).
 """
@@ -22,6 +25,7 @@ class Surface:
     grain: float  # size of the coarse pattern (m)
     fine_noise: float  # std of the per-texel speckle (gray levels)
     yaw_slip: float = 0.0
+    yaw_slip_per_speed: float = 0.0  # per m/s
     grip: float = 1.0
     shake: float = 0.0
 
@@ -30,9 +34,9 @@ SURFACES: dict[str, Surface] = {
     # Jackal floors: two carpets; the training data is mostly on carpet_a (about 80%), the
     # test roads lie on carpet_b, which is rarer in training, looks different and grips more.
     "carpet_a": Surface("carpet_a", (92, 84, 78), noise=9.0, grain=0.04, fine_noise=5.0,
-                        yaw_slip=0.10, shake=0.010),
+                        yaw_slip=0.10, yaw_slip_per_speed=0.15, shake=0.010),
     "carpet_b": Surface("carpet_b", (70, 88, 112), noise=13.0, grain=0.025, fine_noise=7.0,
-                        yaw_slip=0.22, shake=0.020),
+                        yaw_slip=0.22, yaw_slip_per_speed=0.30, shake=0.020),
     # TORCS-like road surfaces (gray worlds: only luminance matters there)
     "asphalt": Surface("asphalt", (96, 96, 96), noise=5.0, grain=2.0, fine_noise=3.0, grip=1.0),
     "asphalt_dark": Surface("asphalt_dark", (58, 58, 58), noise=4.0, grain=3.0, fine_noise=2.0,

@@ -22,7 +22,9 @@ class JackalParams:
     random-walk controller's eq. 9 (steer = bearing to the target - yaw). The base turns at
     ``omega_cmd = yaw_rate_per_steer * steer`` (rad/s), saturated at ``max_yaw_rate``; on a
     floor with yaw slip ``sigma`` the achieved yaw rate is ``(1 - sigma) * omega`` (skid
-    steering on high-friction carpet loses part of the commanded turn).
+    steering on high-friction carpet loses part of the commanded turn), with
+    ``sigma = yaw_slip + yaw_slip_per_speed * |v|`` growing with the speed v (m/s), capped
+    at ``max_slip``.
     Speed: the base drives at ``target_speed * cos(steer)`` (a differential drive slows down to
     turn sharply and turns on the spot at steer = +-pi/2, which lets the random-walk controller
     reach targets close to its side), first order with time constant ``speed_tau`` (s),
@@ -42,13 +44,23 @@ class JackalParams:
 
 
 class Jackal:
-    """State (x, y, yaw, v, omega) of a Jackal; ``step`` advances one control period."""
+    """State (x, y, yaw, v, omega) of a Jackal; ``step`` advances one control period.
 
-    def __init__(self, params: JackalParams = JackalParams(), yaw_slip: float = 0.1):
+    yaw_slip: fraction of the commanded yaw rate lost at standstill; yaw_slip_per_speed:
+    the fraction lost more per m/s (see :class:`JackalParams`)."""
+
+    max_slip = 0.9
+
+    def __init__(self, params: JackalParams = JackalParams(), yaw_slip: float = 0.1,
+                 yaw_slip_per_speed: float = 0.0):
         if params.physics_hz < 50:
             raise ValueError(f"physics_hz must be >= 50, got {params.physics_hz}")
+        if not 0 <= yaw_slip < 1 or yaw_slip_per_speed < 0:
+            raise ValueError(f"Jackal: need 0 <= yaw_slip < 1 and yaw_slip_per_speed >= 0, "
+                             f"got {yaw_slip}, {yaw_slip_per_speed}")
         self.p = params
         self.yaw_slip = float(yaw_slip)
+        self.yaw_slip_per_speed = float(yaw_slip_per_speed)
         self.n_sub = int(round(params.physics_hz / params.control_hz))
         self.dt = 1.0 / params.physics_hz
         self.reset(0.0, 0.0, 0.0)
@@ -56,11 +68,15 @@ class Jackal:
     def reset(self, x: float, y: float, yaw: float, v: float = 0.0) -> None:
         self.x, self.y, self.yaw, self.v, self.omega = float(x), float(y), float(yaw), float(v), 0.0
 
+    def slip(self, v: float) -> float:
+        """The fraction of the commanded yaw rate lost at speed ``v`` (m/s)."""
+        return min(self.max_slip, self.yaw_slip + self.yaw_slip_per_speed * abs(v))
+
     def step(self, steer: float, target_speed: float, rng: np.random.Generator | None) -> None:
         """Apply ``[steer (rad), target_speed (m/s)]`` for one control period."""
         p = self.p
-        w_cmd = max(-p.max_yaw_rate, min(p.max_yaw_rate, p.yaw_rate_per_steer * steer))
-        w_cmd *= 1.0 - self.yaw_slip
+        w_nom = max(-p.max_yaw_rate, min(p.max_yaw_rate, p.yaw_rate_per_steer * steer))
+        ks, s0, smax = self.yaw_slip_per_speed, self.yaw_slip, self.max_slip
         v_cmd = max(0.0, min(p.max_speed, target_speed)) * max(math.cos(steer), 0.0)
         nv = nw = 0.0
         if rng is not None:
@@ -71,6 +87,7 @@ class Jackal:
         x, y, yaw, v, w = self.x, self.y, self.yaw, self.v, self.omega
         for _ in range(self.n_sub):
             v += kv * (v_cmd - v)
+            w_cmd = w_nom * (1.0 - min(smax, s0 + ks * v)) if ks else w_nom * (1.0 - s0)
             w += kw * (w_cmd - w)
             va, wa = max(v + nv, 0.0), w + nw
             x += va * math.cos(yaw) * dt

@@ -261,17 +261,20 @@ class World:
     Attributes:
         spec: the RoadSpec; road: Road in the counter-clockwise (file) order;
         texture: (H, W, 3) BGR uint8 (Jackal) or None; gray: (H, W) uint8;
-        x0, y1: texture origin (m); res: m per texel; surface: the floor's Surface.
+        x0, y1: texture origin (m); res: m per texel; surface: the floor's Surface;
+        scene: the per-frame lighting of a dressed world (:class:`gvfrl.sim.scene.Scene`,
+        set by :func:`gvfrl.sim.scene.dress_world`) or None.
     """
 
     def __init__(self, spec: RoadSpec, road: Road, texture, gray, x0: float, y1: float,
-                 res: float):
+                 res: float, scene=None):
         self.spec = spec
         self.road = road
         self.texture = texture
         self.gray = gray
         self.x0, self.y1, self.res = float(x0), float(y1), float(res)
         self.surface: Surface = get_surface(spec.surface)
+        self.scene = scene
 
     @property
     def name(self) -> str:
@@ -283,7 +286,8 @@ class World:
         y0 = self.y1 - h * self.res
         tex = None if self.texture is None else np.ascontiguousarray(self.texture[::-1])
         return World(self.spec, self.road.mirrored(), tex,
-                     np.ascontiguousarray(self.gray[::-1]), self.x0, -y0, self.res)
+                     np.ascontiguousarray(self.gray[::-1]), self.x0, -y0, self.res,
+                     None if self.scene is None else self.scene.mirrored())
 
 
 def _seed(*parts) -> int:
