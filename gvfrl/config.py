@@ -13,18 +13,58 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-__all__ = ["JackalEnvConfig", "TorcsEnvConfig", "EffectsConfig", "register_configs",
-           "make_env_from_config"]
+from .sim.scene import SceneConfig
+
+_SCENE = SceneConfig()
+
+__all__ = ["JackalEnvConfig", "TorcsEnvConfig", "EffectsConfig", "SceneSchema",
+           "register_configs", "make_env_from_config"]
 
 
 @dataclass
 class EffectsConfig:
-    """Image effects (see :class:`gvfrl.envs.ImageEffects`)."""
+    """Per-frame image effects (see :class:`gvfrl.envs.ImageEffects`); defaults: the Jackal's
+    (``ImageEffects.jackal()``, docs/simulator.md); 0 switches an effect off."""
 
     shake: float = 1.0
     brightness_std: float = 0.06
     brightness_drift: float = 0.005
     noise_std: float = 2.0
+    exposure_jump_hz: float = 0.05
+    exposure_jump_std: float = 0.15
+    exposure_tau_s: float = 1.5
+    motion_blur_s: float = 0.03
+    robot_shadow: float = 0.8
+    glare: float = 0.9
+    glare_radius: float = 0.05
+
+
+@dataclass
+class SceneSchema:
+    """The room around a Jackal road, baked into the floor texture (see
+    :class:`gvfrl.sim.scene.SceneConfig`, which holds the defaults' single copy; docs/simulator.md).
+    ``enabled: false`` = the plain taped carpet; each group also switches off on its own
+    (``lamps: 0``, ``furniture: 0``, ``seam_depth: 0``, ...)."""
+
+    enabled: bool = True
+    ambient: float = _SCENE.ambient
+    window: float = _SCENE.window
+    window_elevation: float = _SCENE.window_elevation
+    lamps: int = _SCENE.lamps
+    pool_gain: float = _SCENE.pool_gain
+    pool_radius: float = _SCENE.pool_radius
+    lamp_height: float = _SCENE.lamp_height
+    strip_width: list = field(default_factory=lambda: list(_SCENE.strip_width))
+    strip_contrast: float = _SCENE.strip_contrast
+    strip_tint: float = _SCENE.strip_tint
+    pile_shading: float = _SCENE.pile_shading
+    seam_depth: float = _SCENE.seam_depth
+    seam_width: float = _SCENE.seam_width
+    furniture: int = _SCENE.furniture
+    furniture_height: float = _SCENE.furniture_height
+    shadow_blur: float = _SCENE.shadow_blur
+    boxes: int = _SCENE.boxes
+    cables: int = _SCENE.cables
 
 
 @dataclass
@@ -47,6 +87,7 @@ class JackalEnvConfig:
     supersample: int = 2
     policy_sampling: str = "nearest"  # policy render texture lookup: nearest | linear
     effects: EffectsConfig = field(default_factory=EffectsConfig)
+    scene: SceneSchema = field(default_factory=SceneSchema)
 
 
 @dataclass
@@ -66,14 +107,31 @@ class TorcsEnvConfig:
     low_dim: bool = False
     supersample: int = 2
     policy_sampling: str = "nearest"  # policy render texture lookup: nearest | linear
-    effects: EffectsConfig = field(default_factory=lambda: EffectsConfig(noise_std=1.0))
+    # the Jackal's new conditions (exposure jumps, motion blur, shadow, glare) stay off here
+    effects: EffectsConfig = field(default_factory=lambda: EffectsConfig(
+        noise_std=1.0, exposure_jump_hz=0.0, exposure_jump_std=0.0, motion_blur_s=0.0,
+        robot_shadow=0.0, glare=0.0))
 
 
 def _effects(cfg) -> Any:
+    import dataclasses
+
     from .envs import ImageEffects
     e = cfg.effects
-    return ImageEffects(shake=e.shake, brightness_std=e.brightness_std,
-                        brightness_drift=e.brightness_drift, noise_std=e.noise_std)
+    return ImageEffects(**{f.name: getattr(e, f.name) for f in dataclasses.fields(ImageEffects)})
+
+
+def _scene(cfg) -> Any:
+    """The env config's scene as a :class:`gvfrl.sim.scene.SceneConfig`, or None if disabled."""
+    import dataclasses
+    sc = cfg.get("scene") if hasattr(cfg, "get") else getattr(cfg, "scene", None)
+    if sc is None or not sc.enabled:
+        return None
+    kw = {f.name: getattr(sc, f.name) for f in dataclasses.fields(SceneConfig)}
+    kw["strip_width"] = tuple(float(v) for v in kw["strip_width"])
+    out = SceneConfig(**kw)
+    out.validate("env.scene")
+    return out
 
 
 def make_env_from_config(cfg, **overrides):
@@ -85,7 +143,8 @@ def make_env_from_config(cfg, **overrides):
                   start_offset=cfg.start_offset, start_heading=cfg.start_heading,
                   random_start=cfg.random_start, effects=_effects(cfg),
                   actuation_noise=cfg.actuation_noise, low_dim=cfg.low_dim,
-                  supersample=cfg.supersample, policy_sampling=cfg.policy_sampling)
+                  supersample=cfg.supersample, policy_sampling=cfg.policy_sampling,
+                  scene=_scene(cfg))
         kw.update(overrides)
         return JackalLaneEnv(**kw)
     if cfg.world == "torcs":

@@ -100,9 +100,11 @@ def test_priority_road_sampling_formula():
 
 
 def test_mirror_symmetry_image_and_labels():
-    """Mirrored world and pose give the mirrored image and -alpha, -beta."""
+    """Mirrored world and pose give the mirrored image and -alpha, -beta. Bilinear lookup:
+    with nearest, a sample within float32 rounding of a texel boundary (a tie) can pick the
+    neighbouring texel on one side only, which at a tape edge is a large difference."""
     kw = dict(road="kidney", effects=ImageEffects.none(), actuation_noise=False,
-              start_offset=0.1, start_heading=0.15)
+              start_offset=0.1, start_heading=0.15, policy_sampling="linear")
     env, mir = JackalLaneEnv(**kw), JackalLaneEnv(mirror=True, **{**kw, "start_offset": -0.1,
                                                                      "start_heading": -0.15})
     o, i = env.reset(seed=0)

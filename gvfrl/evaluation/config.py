@@ -35,21 +35,33 @@ TEST_ROADS = ["rectangle_round", "oval", "complex",
 
 @dataclass
 class LocalizationNoiseConfig:
-    """AMCL-like localization error added to the true pose for localization-based controllers.
+    """LIDAR scan-matching (AMCL-like) localization as a localization-based controller
+    receives it (``gvfrl.sim.localization``; defaults: the real robot of the appendix).
 
-    The appendix says LIDAR localization "was repeatable to within roughly 5 centimeters".
-    Modelled (choice) as a slowly varying bias, a first-order Gauss-Markov process per axis with
-    stationary standard deviation ``bias_std`` and correlation time ``bias_tau_s``, plus white
-    jitter of ``jitter_std`` per step. With the defaults the total position error has a
-    standard deviation of sqrt(0.04^2 + 0.02^2) ~ 4.5 cm per axis. Lengths m, angles rad, s.
+    The appendix: "the localization messages were output at less than 10Hz"; LIDAR
+    localization "was repeatable to within roughly 5 centimeters"; the MPC suffered "noisy
+    localization with LIDAR scan matching". Modelled (choices) as scans every
+    ``update_interval_s`` = [min, max] s (uniform; null = every control step), each estimate
+    = the true pose + a repeatable map error (a smooth field of std ``map_error_std`` m /
+    ``map_error_yaw_std`` rad, correlation length ``map_error_length_m`` m, fixed by the road)
+    + a per-scan error (a first-order Gauss-Markov bias of stationary std ``bias_std``,
+    correlation time ``bias_tau_s``, plus white ``jitter_std``: the part that is not
+    repeatable, sqrt(0.025^2 + 0.015^2) ~ 2.9 cm per axis, i.e. about 5 cm at 2 std),
+    delivered ``latency_s`` = [min, max] s after the scan (uniform). Lengths m, angles rad, s.
+    The idealised sensor: ``update_interval_s: null``, ``latency_s: [0, 0]``, map errors 0.
     """
 
     enabled: bool = True
-    bias_std: float = 0.04
+    bias_std: float = 0.025
     bias_tau_s: float = 5.0
-    jitter_std: float = 0.02
-    yaw_bias_std: float = 0.03
+    jitter_std: float = 0.015
+    yaw_bias_std: float = 0.02
     yaw_jitter_std: float = 0.01
+    map_error_std: float = 0.03
+    map_error_yaw_std: float = 0.02
+    map_error_length_m: float = 0.6
+    update_interval_s: Optional[list] = field(default_factory=lambda: [0.12, 0.3])
+    latency_s: list = field(default_factory=lambda: [0.1, 0.3])
 
 
 @dataclass
@@ -71,18 +83,21 @@ class PurePursuitPolicyConfig:
 
 @dataclass
 class MPCPolicyConfig:
-    """The MPC baseline (``gvfrl.control.mpc``) fed the true pose plus the AMCL-like error.
+    """The MPC baseline (``gvfrl.control.mpc``) fed the scan-matching localization.
 
     ``speed``: reference speed (m/s), None = the run's maximum speed. ``options``: keyword
     arguments passed unchanged to the MPC constructor (horizon, weights, waypoint processing:
-    see ``gvfrl.control.mpc``).
+    see ``gvfrl.control.mpc``). ``calibrate_slip``: False (the appendix's MPC: the nominal
+    unicycle model, "inaccurate modeling of the steering characteristics on carpet floors");
+    True = the model identified on the carpet at the reference speed (the idealised MPC,
+    ``conf/policy/mpc_ideal.yaml``).
     """
 
     name: str = "mpc"
     label: str = "MPC"
     speed: Optional[float] = None
     options: dict = field(default_factory=dict)
-    calibrate_slip: bool = True  # the model knows the floor's yaw slip (a choice)
+    calibrate_slip: bool = False
     localization: LocalizationNoiseConfig = field(default_factory=LocalizationNoiseConfig)
 
 

@@ -5,8 +5,10 @@ action ``[steer (rad), target speed (m/s)]`` from each observation and info dict
 
 * :class:`PurePursuitPolicy`: :class:`gvfrl.sim.controllers.PurePursuit` on the (optionally
   noisy) pose from ``info["pose"]``: an oracle reference with access to localization.
-* :class:`MPCPolicy`: the MPC baseline of ``gvfrl.control.mpc`` on the true pose plus the
-  AMCL-like error of :class:`LocalizationNoise` (the paper's MPC used LIDAR localization).
+* :class:`MPCPolicy`: the MPC baseline of ``gvfrl.control.mpc`` on the pose a LIDAR
+  scan-matching localization delivers (:func:`localization_from_config`: irregular scans
+  below 10 Hz, a repeatable map error, :class:`LocalizationNoise` per scan, latency), with a
+  model not calibrated for the carpet's slip unless ``calibrate_slip``.
 * :class:`TensorDictPolicy`: any TorchRL actor (a TensorDictModule reading ``pixels``,
   ``speed``, ``last_action`` with batch size 1 and writing ``action``), e.g. a GVF-BCQ or
   E2E-BCQ actor; it sees only the observation, never the pose.
@@ -27,6 +29,7 @@ import numpy as np
 __all__ = [
     "DrivingPolicy",
     "LocalizationNoise",
+    "localization_from_config",
     "PurePursuitPolicy",
     "MPCPolicy",
     "mpc_controller",
@@ -83,7 +86,8 @@ class LocalizationNoise:
 
     @classmethod
     def from_config(cls, cfg, dt: float, seed: int) -> "LocalizationNoise":
-        """Build from a :class:`~gvfrl.evaluation.config.LocalizationNoiseConfig`."""
+        """Build from a :class:`~gvfrl.evaluation.config.LocalizationNoiseConfig` (only its
+        per-scan error; :func:`localization_from_config` builds the whole sensor)."""
         return cls(cfg.bias_std, cfg.bias_tau_s, cfg.jitter_std, cfg.yaw_bias_std,
                    cfg.yaw_jitter_std, dt=dt, seed=seed, enabled=cfg.enabled)
 
@@ -104,6 +108,42 @@ class LocalizationNoise:
         self.bias = (self.phi * self.bias
                      + math.sqrt(1.0 - self.phi ** 2) * self.sigma * self.rng.standard_normal(3))
         return est
+
+
+def _pair(cfg, name: str):
+    v = getattr(cfg, name)
+    if v is None:
+        return None
+    v = list(v)
+    if len(v) != 2:
+        raise ValueError(f"localization.{name}: expected [min, max] seconds, got {v}")
+    return float(v[0]), float(v[1])
+
+
+def localization_from_config(cfg, dt: float, seed: int, map_name: str):
+    """The localization a controller receives, from a
+    :class:`~gvfrl.evaluation.config.LocalizationNoiseConfig`: None when disabled (the true
+    pose); a :class:`LocalizationNoise` alone when scans are synchronous, instant and the map
+    exact (the idealised sensor); else a :class:`gvfrl.sim.localization.ScanMatchLocalization`
+    with the map error of ``map_name``, a :class:`LocalizationNoise` per scan (its bias
+    advancing per scan), the scan intervals and the latency."""
+    if not cfg.enabled:
+        return None
+    from gvfrl.sim.localization import MapError, ScanMatchLocalization
+    interval, latency = _pair(cfg, "update_interval_s"), _pair(cfg, "latency_s")
+    if latency is None:
+        raise ValueError("localization.latency_s: expected [min, max] seconds, got null")
+    map_std = (cfg.map_error_std, cfg.map_error_yaw_std)
+    if interval is None and latency == (0.0, 0.0) and not any(map_std):
+        return LocalizationNoise.from_config(cfg, dt, seed)
+    scan_dt = dt if interval is None else 0.5 * (interval[0] + interval[1])
+    per_scan = LocalizationNoise.from_config(cfg, scan_dt, seed)
+    map_error = (MapError.for_map(map_name, cfg.map_error_std, cfg.map_error_yaw_std,
+                                  cfg.map_error_length_m) if any(map_std) else None)
+    try:
+        return ScanMatchLocalization(dt, interval, latency, map_error, per_scan, seed)
+    except ValueError as err:
+        raise ValueError(f"localization: {err}") from None
 
 
 class PurePursuitPolicy:
@@ -136,10 +176,12 @@ class PurePursuitPolicy:
 
 
 class MPCPolicy:
-    """The MPC baseline on a localized pose: true pose plus :class:`LocalizationNoise`.
+    """The MPC baseline on a localized pose.
 
     Args:
-        noise: the localization error model (None = the true pose).
+        noise: the localization (a callable pose -> received pose with ``reset()``:
+            :class:`LocalizationNoise` or :class:`gvfrl.sim.localization.ScanMatchLocalization`;
+            None = the true pose).
         speed: reference speed (m/s), None = ``env.max_speed``.
         options: keyword arguments of the controller (for
             :class:`gvfrl.control.mpc.MPCController`: horizon, min_spacing, downsample,
@@ -148,13 +190,15 @@ class MPCPolicy:
             controller maps a pose array (x, y, yaw) to ``[steer, target speed]`` when called
             and may have ``reset()``. None = :class:`gvfrl.control.mpc.MPCController`.
         calibrate_slip: scale the model's steering -> yaw-rate gain (and yaw-rate limit) by
-            the floor's ``1 - yaw_slip``, as a model identified on that carpet would (a
-            choice: a strong baseline; False = the nominal 2.0 rad/s per rad).
+            ``1 - slip`` of the floor at the reference speed, as a model identified on that
+            carpet at that speed would (the idealised MPC); False (default) = the nominal
+            unicycle, 2.0 rad/s per rad, as the appendix's MPC ("inaccurate modeling of the
+            steering characteristics on carpet floors").
     """
 
-    def __init__(self, noise: LocalizationNoise | None = None, speed: float | None = None,
+    def __init__(self, noise=None, speed: float | None = None,
                  options: dict | None = None, factory: Callable | None = None,
-                 calibrate_slip: bool = True):
+                 calibrate_slip: bool = False):
         self.noise, self.speed = noise, speed
         self.calibrate_slip = calibrate_slip
         self.options = dict(options or {})
@@ -166,9 +210,10 @@ class MPCPolicy:
         speed = float(env.max_speed if self.speed is None else self.speed)
         options = dict(self.options)
         if self.calibrate_slip and self.factory is None:
-            # the MPC's unicycle model is identified on the floor it drives: the simulated
-            # Jackal loses ``yaw_slip`` of the commanded yaw rate (gvfrl.sim.vehicles)
-            keep = 1.0 - env.sim.world.surface.yaw_slip
+            # the MPC's unicycle model is identified on the floor it drives, at its reference
+            # speed: the simulated Jackal loses ``slip(v)`` of the commanded yaw rate there
+            # (gvfrl.sim.vehicles.Jackal.slip)
+            keep = 1.0 - env.sim.vehicle.slip(speed)
             options["yaw_rate_per_steer"] = options.get("yaw_rate_per_steer", 2.0) * keep
             if "max_yaw_rate" in options:
                 options["max_yaw_rate"] = options["max_yaw_rate"] * keep
@@ -290,23 +335,24 @@ def _dt(env) -> float:
     return float(getattr(env, "dt", 0.1))
 
 
+def _map_name(env) -> str:
+    return env.sim.world.name
+
+
 @register_policy("pure_pursuit")
 def _build_pure_pursuit(pcfg, env, seed: int) -> DrivingPolicy:
-    noise = None
-    if pcfg.localization.enabled:
-        noise = LocalizationNoise.from_config(pcfg.localization, _dt(env), seed)
+    noise = localization_from_config(pcfg.localization, _dt(env), seed, _map_name(env))
     return PurePursuitPolicy(pcfg.lookahead, pcfg.speed, noise)
 
 
 @register_policy("mpc")
 def _build_mpc(pcfg, env, seed: int) -> DrivingPolicy:
     from omegaconf import OmegaConf
-    noise = LocalizationNoise.from_config(pcfg.localization, _dt(env), seed)
+    noise = localization_from_config(pcfg.localization, _dt(env), seed, _map_name(env))
     options = pcfg.options
     options = (OmegaConf.to_container(options, resolve=True) if OmegaConf.is_config(options)
                else dict(options))
-    return MPCPolicy(noise, pcfg.speed, options, calibrate_slip=pcfg.get("calibrate_slip", True)
-                     if hasattr(pcfg, "get") else getattr(pcfg, "calibrate_slip", True))
+    return MPCPolicy(noise, pcfg.speed, options, calibrate_slip=bool(pcfg.calibrate_slip))
 
 
 def load_checkpoint_module(path: str, loader: str | None, env, device: str,
