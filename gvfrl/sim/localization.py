@@ -45,7 +45,7 @@ class MapError:
     """
 
     def __init__(self, std_xy: float = 0.03, std_yaw: float = 0.02, length_m: float = 0.6,
-                 seed: int = 0, n_waves: int = 32):
+                 seed: int = 0, n_waves: int = 128):
         if std_xy < 0 or std_yaw < 0:
             raise ValueError(f"MapError: stds must be >= 0, got {std_xy}, {std_yaw}")
         if length_m <= 0 or n_waves < 1:
