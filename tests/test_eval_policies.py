@@ -94,11 +94,17 @@ def test_mpc_adapter_feeds_noisy_pose_and_options():
 
 
 def test_real_mpc_laps_the_oval_with_localization_error():
-    """gvfrl.control.mpc through the adapter, AMCL-like error on, 0.25 m/s: one lap, in lane."""
+    """gvfrl.control.mpc through the adapter, the idealised MPC (calibrated model, a pose
+    every step with the Gauss-Markov error on), 0.25 m/s: one lap, in lane."""
+    from gvfrl.evaluation.config import LocalizationNoiseConfig
     from gvfrl.evaluation.runner import RunSpec, run_one
     from gvfrl.sim.worlds import load_world
     length = load_world("jackal", "oval").road.length
-    cfg = _cfg(MPCPolicyConfig(options={"weights": {"position": 10.0}}))
+    ideal = LocalizationNoiseConfig(update_interval_s=None, latency_s=[0.0, 0.0],
+                                    map_error_std=0.0, map_error_yaw_std=0.0, bias_std=0.04,
+                                    jitter_std=0.02)
+    cfg = _cfg(MPCPolicyConfig(options={"weights": {"position": 10.0}}, calibrate_slip=True,
+                               localization=ideal))
     res = run_one(cfg, RunSpec("MPC", "oval", "ccw", 0.25, length / 0.25 + 6.0))
     assert not res.metrics.left_lane and res.laps >= 1.0
     assert res.metrics.avg_abs_alpha < 0.4
@@ -127,8 +133,10 @@ def test_mpc_registry_entry_uses_config_noise():
     env = JackalLaneEnv(road="oval", max_speed=0.4, time_limit=5)
     pol = make_policy(_cfg(pcfg), env, seed=9)
     assert isinstance(pol, MPCPolicy)
-    assert pol.noise.sigma[0] == pytest.approx(pcfg.localization.bias_std)
-    assert pol.noise.phi == pytest.approx(math.exp(-env.dt / pcfg.localization.bias_tau_s))
+    per_scan = pol.noise.scan_error  # the scan-matching sensor's per-scan error
+    assert per_scan.sigma[0] == pytest.approx(pcfg.localization.bias_std)
+    scan_dt = sum(pcfg.localization.update_interval_s) / 2  # it advances once per scan
+    assert per_scan.phi == pytest.approx(math.exp(-scan_dt / pcfg.localization.bias_tau_s))
 
 
 class _Head(nn.Module):
@@ -210,18 +218,20 @@ def test_saved_gvf_bcq_policy_drives_in_the_runner(tmp_path):
 
 
 def test_mpc_calibrated_for_the_test_carpet_slip():
-    """On carpet_b (22% yaw slip) the MPC's gain is scaled by 1 - slip, and with the true pose
-    it tracks the rounded rectangle's centre closely (a gross model error would not)."""
+    """calibrate_slip: on carpet_b the MPC's gain is scaled by 1 - slip at its reference speed,
+    and with the true pose it tracks the rounded rectangle's centre closely (a gross model
+    error would not)."""
     from gvfrl.evaluation.runner import RunSpec, run_one
     env = JackalLaneEnv(road="rectangle_round", max_speed=0.4, time_limit=5)
-    pol = MPCPolicy(None, options={"max_yaw_rate": 3.0})
+    pol = MPCPolicy(None, options={"max_yaw_rate": 3.0}, calibrate_slip=True)
     env.reset(seed=0)
     pol.reset(env)
-    keep = 1.0 - env.sim.world.surface.yaw_slip
+    keep = 1.0 - env.sim.vehicle.slip(0.4)
     assert pol.controller.yaw_rate_per_steer == pytest.approx(2.0 * keep)
     assert pol.controller.max_yaw_rate == pytest.approx(3.0 * keep)
     from gvfrl.evaluation.config import LocalizationNoiseConfig
-    cfg = _cfg(MPCPolicyConfig(localization=LocalizationNoiseConfig(enabled=False)))
+    cfg = _cfg(MPCPolicyConfig(calibrate_slip=True,
+                               localization=LocalizationNoiseConfig(enabled=False)))
     res = run_one(cfg, RunSpec("MPC", "rectangle_round", "cw", 0.4, 40.0))
     assert not res.metrics.left_lane
     assert res.metrics.avg_abs_alpha < 0.1 and res.metrics.near_out_of_lane == 0.0

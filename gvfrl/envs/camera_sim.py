@@ -239,7 +239,7 @@ class ImageEffects:
     motion_blur_s: float = 0.0
     robot_shadow: float = 0.0
     glare: float = 0.0
-    glare_radius: float = 0.05
+    glare_radius: float = 0.08
 
     @classmethod
     def none(cls) -> "ImageEffects":
