@@ -36,12 +36,17 @@ def steps_per_second(env, policy, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def make_ours(world: str, sampling: str):
+def make_ours(world: str, sampling: str, plain: bool = False):
     import gymnasium as gym
     import gvfrl.envs  # noqa: F401
     from gvfrl.sim.controllers import CarPurePursuit, PurePursuit
     if world == "jackal":
-        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", policy_sampling=sampling)
+        kw = {}
+        if plain:  # the conditions of issue 13 off: no room, the former effects
+            from gvfrl.envs import ImageEffects
+            kw = dict(scene=None, effects=ImageEffects())
+        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", policy_sampling=sampling,
+                       **kw)
         ctrl = PurePursuit(env.unwrapped.road.points, speed=0.4)
     else:
         env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"], policy_sampling=sampling)
@@ -50,8 +55,8 @@ def make_ours(world: str, sampling: str):
     return env, (lambda o, i: ctrl.act(*i["pose"]))
 
 
-def ours(world: str, n: int, sampling: str) -> float:
-    env, policy = make_ours(world, sampling)
+def ours(world: str, n: int, sampling: str, plain: bool = False) -> float:
+    env, policy = make_ours(world, sampling, plain)
     return steps_per_second(env, policy, n)
 
 
@@ -110,6 +115,18 @@ def main():
         base = highway(max(args.steps // 10, 100))
     except ImportError:
         base = None
+    # the Jackal with the simulator's conditions (room, shadow, glare, blur, exposure; the
+    # default) against the same env with them off: interleaved rounds, best of each (on a
+    # shared machine the best round is the least disturbed)
+    envs = {k: make_ours("jackal", "nearest", plain=k == "plain") for k in ("plain", "full")}
+    best = {"plain": 0.0, "full": 0.0}
+    for _ in range(5):
+        for k, (env, policy) in envs.items():
+            best[k] = max(best[k], steps_per_second(env, policy, max(args.steps // 3, 200)))
+    plain, full = best["plain"], best["full"]
+    emit(name="env_steps_per_s_jackal_conditions", value=round(full, 1), unit="steps/s",
+         target=5000, baseline=round(plain, 1), baseline_name="jackal, conditions off",
+         ratio=round(full / plain, 3))
     for world in ("jackal", "torcs"):
         for sampling in ("nearest", "linear"):
             v = ours(world, args.steps, sampling)
