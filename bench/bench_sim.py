@@ -60,6 +60,29 @@ def ours(world: str, n: int, sampling: str, plain: bool = False) -> float:
     return steps_per_second(env, policy, n)
 
 
+def conditions_cost(rounds: int, chunk: int) -> tuple[float, float]:
+    """Steps/s (thread CPU time, best chunk) of the Jackal env with its conditions off and
+    on, measured in interleaved chunks."""
+    envs = {k: make_ours("jackal", "nearest", plain=k == "plain") for k in ("plain", "full")}
+    state, best = {}, {k: float("inf") for k in envs}
+    for k, (env, policy) in envs.items():
+        obs, info = env.reset(seed=0)
+        for _ in range(50):  # warm up (the shadow masks are stored on first use)
+            obs, r, term, trunc, info = env.step(policy(obs, info))
+        state[k] = (obs, info)
+    for _ in range(rounds):
+        for k, (env, policy) in envs.items():
+            obs, info = state[k]
+            t0 = time.thread_time()
+            for _ in range(chunk):
+                obs, r, term, trunc, info = env.step(policy(obs, info))
+                if term or trunc:
+                    obs, info = env.reset()
+            best[k] = min(best[k], (time.thread_time() - t0) / chunk)
+            state[k] = (obs, info)
+    return 1.0 / best["plain"], 1.0 / best["full"]
+
+
 def render_mad(world: str, sampling: str, frames: int = 8) -> float:
     """Mean |policy image - preprocess(sensor frame)| (gray levels) along a drive: how far
     the fast policy render is from the appendix's preprocessing of the full frame."""
@@ -116,17 +139,13 @@ def main():
     except ImportError:
         base = None
     # the Jackal with the simulator's conditions (room, shadow, glare, blur, exposure; the
-    # default) against the same env with them off: interleaved rounds, best of each (on a
-    # shared machine the best round is the least disturbed)
-    envs = {k: make_ours("jackal", "nearest", plain=k == "plain") for k in ("plain", "full")}
-    best = {"plain": 0.0, "full": 0.0}
-    for _ in range(5):
-        for k, (env, policy) in envs.items():
-            best[k] = max(best[k], steps_per_second(env, policy, max(args.steps // 3, 200)))
-    plain, full = best["plain"], best["full"]
+    # default) against the same env with them off: interleaved chunks of 100 steps, each
+    # timed on this thread's CPU clock, the best chunk of each (on a shared machine the
+    # least disturbed one; the chunks carry on along the road, so they cover whole laps)
+    plain, full = conditions_cost(60, 100)
     emit(name="env_steps_per_s_jackal_conditions", value=round(full, 1), unit="steps/s",
          target=5000, baseline=round(plain, 1), baseline_name="jackal, conditions off",
-         ratio=round(full / plain, 3))
+         ratio=round(full / plain, 3), clock="thread_time, best of 60 chunks of 100 steps")
     for world in ("jackal", "torcs"):
         for sampling in ("nearest", "linear"):
             v = ours(world, args.steps, sampling)

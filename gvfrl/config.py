@@ -36,7 +36,7 @@ class EffectsConfig:
     motion_blur_s: float = 0.03
     robot_shadow: float = 0.8
     glare: float = 0.9
-    glare_radius: float = 0.08
+    glare_radius: float = 0.05
 
 
 @dataclass

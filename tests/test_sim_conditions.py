@@ -11,6 +11,7 @@ import pytest
 from gvfrl.envs import ImageEffects, JackalLaneEnv
 from gvfrl.envs.camera_sim import _SHADOW_BINS, _centred_box
 from gvfrl.sim.camera import JACKAL_CROP, preprocess
+from gvfrl.sim.preview import glare_pose
 from gvfrl.sim.scene import SceneConfig, _illumination, _layout, dress_world, specular_point
 from gvfrl.sim.worlds import load_world
 
@@ -90,7 +91,8 @@ def test_furniture_shadow_falls_away_from_the_window():
     lay = _layout(world, cfg)
     light = _illumination(world, cfg, lay)
     az = lay["window_azimuth"]
-    d = -cfg.furniture_height / math.tan(cfg.window_elevation) * np.array([math.cos(az), math.sin(az)])
+    d = -cfg.furniture_height / math.tan(cfg.window_elevation) * np.array(
+        [math.cos(az), math.sin(az)])
     for poly in lay["tables"]:
         for p, dark in ((poly.mean(0) + d, True), (poly.mean(0), False)):
             col = int((p[0] - world.x0) / world.res)
@@ -146,20 +148,6 @@ def test_robot_shadow_mask_is_the_swept_footprint():
             assert np.abs(a.astype(int) - b[:, ::-1]).max() <= 1
 
 
-def _glare_pose(sim, lamp_index=0, along=0.0):
-    """A pose whose camera sees lamp ``lamp_index``'s mirror point on the left tape."""
-    scene, road, cam = sim.world.scene, sim.road, sim.camera
-    lamp = np.array(scene.lamps[lamp_index])
-    p, hd = road.point_at(along)
-    h = road.half_width + 0.025
-    target = p + h * np.array([-math.sin(hd), math.cos(hd)])  # centre of the left tape
-    q = cam.mount_height / (cam.mount_height + scene.lamp_height)
-    camera = (target - q * lamp) / (1 - q)
-    yaw = math.atan2(*(lamp - camera)[::-1])
-    xy = camera - cam.mount_x * np.array([math.cos(yaw), math.sin(yaw)])
-    return xy[0], xy[1], yaw
-
-
 def _set_pose(sim, x, y, yaw, omega=0.0, v=0.0):
     veh = sim.vehicle
     veh.x, veh.y, veh.yaw, veh.omega, veh.v = x, y, yaw, omega, v
@@ -170,17 +158,20 @@ def test_glare_adds_its_defined_highlight_on_the_tape():
     one_lamp = dataclasses.replace(SceneConfig(), lamps=1)
     env, sim = _sim(dataclasses.replace(fx, glare=0.9, glare_radius=0.05), scene=one_lamp)
     _, plain = _sim(fx, scene=one_lamp)
-    x, y, yaw = _glare_pose(sim)
+    x, y, yaw = glare_pose(sim)
     for s in (sim, plain):
         _set_pose(s, x, y, yaw)
     img, ref = sim.render_policy().astype(float), plain.render_policy().astype(float)
     assert (img - ref).max() > 40  # a visible highlight
     # its definition: ref + 2 g w max(ref - 150, 0), w the Gaussian spot at the mirror point
     fg = sim._field_grid(True)
-    S = specular_point((x + sim.camera.mount_x * math.cos(yaw), y + sim.camera.mount_x * math.sin(yaw)),
-                       sim.camera.mount_height, sim.world.scene.lamps[0], sim.world.scene.lamp_height)
+    cam = sim.camera
+    lens = (x + cam.mount_x * math.cos(yaw), y + cam.mount_x * math.sin(yaw))
+    S = specular_point(lens, cam.mount_height, sim.world.scene.lamps[0],
+                       sim.world.scene.lamp_height)
     d = S - (x, y)
-    X, Y = math.cos(yaw) * d[0] + math.sin(yaw) * d[1], -math.sin(yaw) * d[0] + math.cos(yaw) * d[1]
+    c, s = math.cos(yaw), math.sin(yaw)
+    X, Y = c * d[0] + s * d[1], -s * d[0] + c * d[1]
     w, (r0, r1, c0, c1) = fg.spots([(X, Y)], 0.05)
     c, r = fg.project(X, Y)
     assert r0 <= r < r1 and c0 <= c < c1 and w.max() > 0.8
@@ -258,7 +249,7 @@ def test_glare_is_mirrored():
     fx = dataclasses.replace(ImageEffects.none(), glare=0.9)
     env, mir = _mirror_pair(fx, road="rectangle_round")
     env.reset(seed=0), mir.reset(seed=0)
-    x, y, yaw = _glare_pose(env.sim)
+    x, y, yaw = glare_pose(env.sim)
     _set_pose(env.sim, x, y, yaw)
     _set_pose(mir.sim, x, -y, -yaw)
     a, b = env.sim.render_policy(), mir.sim.render_policy()
@@ -271,7 +262,7 @@ def test_render_paths_agree_with_every_condition(state):
     where glare, blur (a fast turn) and the robot's shadow are on."""
     env, sim = _sim(ImageEffects.jackal(noise_std=0.0))
     if state == "glare":
-        _set_pose(sim, *_glare_pose(sim))
+        _set_pose(sim, *glare_pose(sim))
     elif state == "turn":
         _set_pose(sim, *sim.pose, omega=2.0, v=0.4)
         assert sim.blur_kernel()[0] >= 5

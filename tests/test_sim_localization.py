@@ -107,7 +107,8 @@ def test_localization_error_repeats_when_the_robot_passes_the_same_place():
     e1 = [exact(p) - p for p in lap]
     e2 = [exact(p) - p for p in lap]
     for a, b in zip(e1, e2):
-        a[2], b[2] = (a[2] + math.pi) % (2 * math.pi) - math.pi, (b[2] + math.pi) % (2 * math.pi) - math.pi
+        for e in (a, b):
+            e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
         np.testing.assert_allclose(a, b, atol=1e-12)
     assert np.abs(np.array(e1)[:, :2]).max() > 0.01
     f1 = np.array([noisy(p)[:2] - p[:2] for p in lap])

@@ -47,6 +47,19 @@ def _rows_per_metre(camera: CameraModel, crop: CropSpec) -> float:
     return 1.0 / dX if dX > 0 else 0.0
 
 
+def _dilated_cells(glossy: np.ndarray, res: float, reach: float, cell: float = 0.02):
+    """(cells, cell): the bool mask ``glossy`` (texels of ``res`` m) pooled into cells of
+    ``cell`` m (any glossy texel) and dilated by ``reach`` m (plus a cell)."""
+    k = max(int(round(cell / res)), 1)
+    h, w = glossy.shape
+    pad = np.zeros((-(-h // k) * k, -(-w // k) * k), np.uint8)
+    pad[:h, :w] = glossy
+    pooled = pad.reshape(pad.shape[0] // k, k, pad.shape[1] // k, k).max(axis=(1, 3))
+    n = int(math.ceil(reach / (k * res))) + 1
+    cells = cv2.dilate(pooled, np.ones((2 * n + 1, 2 * n + 1), np.uint8))
+    return cells.astype(bool), k * res
+
+
 @functools.lru_cache(maxsize=64)
 def _centred_box(k: int) -> np.ndarray:
     """A box filter of length ``k`` px centred on the pixel: ``k`` taps for odd ``k``,
@@ -75,6 +88,8 @@ class _FieldGrid:
         slope = np.abs(self.xy[..., 1][ok]) / np.maximum(X, 1e-3)
         self.slope = float(slope.max()) if X.size else 0.0
         self._masks: dict = {}
+        self._rows = np.arange(self.xy.shape[0], dtype=np.float32)
+        self._cols = np.arange(self.xy.shape[1], dtype=np.float32)
         # local scale at the centre column: grid rows per m of floor along X, and grid columns
         # per m across the floor divided by X (the lateral scale falls as 1 / X)
         mid = self.xy.shape[1] // 2
@@ -165,9 +180,9 @@ class _FieldGrid:
     def spots(self, spots, radius: float):
         """Gaussian spots of std ``radius`` m on the floor at points (vehicle frame), drawn in
         grid coordinates: each is projected into the grid and given the grid's local scale
-        there (px per m across and along the floor at the centre column), as a separable
-        Gaussian cut at 3 std. Returns (weights float32, (r0, r1, c0, c1)) of the region
-        they cover, or (None, None) when none is in view."""
+        there (px per m across and along the floor at the centre column), a separable
+        Gaussian over the pixels within 3 std (rounded out, symmetrically). Returns (weights
+        float32, (r0, r1, c0, c1)) of the region they cover, or (None, None) if none is seen."""
         h, w = self.xy.shape[:2]
         blobs = []
         for X, Y in spots:
@@ -178,21 +193,25 @@ class _FieldGrid:
             sr, sc = radius * self.rows_per_m[row], radius * self.cols_per_m[row] * X
             if sr <= 0:
                 continue
-            r0, r1 = max(int(rc - 3 * sr), 0), min(int(rc + 3 * sr) + 2, h)
-            c0, c1 = max(int(cc - 3 * sc), 0), min(int(cc + 3 * sc) + 2, w)
+            r0, r1 = max(math.floor(rc - 3 * sr), 0), min(math.ceil(rc + 3 * sr) + 1, h)
+            c0, c1 = max(math.floor(cc - 3 * sc), 0), min(math.ceil(cc + 3 * sc) + 1, w)
             if r0 < r1 and c0 < c1:
                 blobs.append((rc, cc, sr, sc, r0, r1, c0, c1))
         if not blobs:
             return None, None
+        if len(blobs) == 1:
+            rc, cc, sr, sc, r0, r1, c0, c1 = blobs[0]
+            zr = (self._rows[r0:r1] - np.float32(rc)) * np.float32(1.0 / sr)
+            zc = (self._cols[c0:c1] - np.float32(cc)) * np.float32(1.0 / sc)
+            return np.outer(np.exp(-0.5 * zr * zr), np.exp(-0.5 * zc * zc)), (r0, r1, c0, c1)
         r0, r1 = min(b[4] for b in blobs), max(b[5] for b in blobs)
         c0, c1 = min(b[6] for b in blobs), max(b[7] for b in blobs)
-        rows, cols = np.arange(r0, r1, dtype=np.float32), np.arange(c0, c1, dtype=np.float32)
         wt = np.zeros((r1 - r0, c1 - c0), np.float32)
-        for rc, cc, sr, sc, *_ in blobs:
-            zr, zc = (rows - rc) / sr, (cols - cc) / sc
-            gr = np.where(np.abs(zr) <= 3, np.exp(-0.5 * zr * zr), 0.0)
-            gc = np.where(np.abs(zc) <= 3, np.exp(-0.5 * zc * zc), 0.0)
-            wt += np.outer(gr, gc)
+        for rc, cc, sr, sc, b0, b1, d0, d1 in blobs:
+            zr = (self._rows[b0:b1] - np.float32(rc)) * np.float32(1.0 / sr)
+            zc = (self._cols[d0:d1] - np.float32(cc)) * np.float32(1.0 / sc)
+            wt[b0 - r0:b1 - r0, d0 - c0:d1 - c0] += np.outer(np.exp(-0.5 * zr * zr),
+                                                             np.exp(-0.5 * zc * zc))
         return wt, (r0, r1, c0, c1)
 
 
@@ -239,7 +258,7 @@ class ImageEffects:
     motion_blur_s: float = 0.0
     robot_shadow: float = 0.0
     glare: float = 0.0
-    glare_radius: float = 0.08
+    glare_radius: float = 0.05
 
     @classmethod
     def none(cls) -> "ImageEffects":
@@ -328,6 +347,7 @@ class CameraSim:
         effects.validate()
         self.dt = 1.0 / vehicle.p.control_hz
         self._fields = {True: None, False: None}  # where shadow and glare are evaluated
+        self._glossy_near: dict = {}
         self._rows_per_m = _rows_per_metre(camera, crop)
 
     # -- state ---------------------------------------------------------------------------------
@@ -460,7 +480,7 @@ class CameraSim:
 
     def _glare(self, img: np.ndarray, to_policy: bool, scene) -> np.ndarray:
         """Add the lamps' specular spots: ``img + glare * w * 2 * max(img - 150, 0)`` with ``w``
-        a Gaussian (std ``glare_radius`` m, cut at 3 std) on the floor around each lamp's
+        a Gaussian (std ``glare_radius`` m, within 3 std) on the floor around each lamp's
         mirror point, so only bright (tape) pixels shine; nothing is computed when no spot is
         in view or no bright texel lies under it."""
         e = self.effects
@@ -492,25 +512,30 @@ class CameraSim:
                 return img
             w = cv2.resize(w, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR)
         out = img.copy()
-        roi = out[r0:r1, c0:c1].astype(np.float32)
+        roi = out[r0:r1, c0:c1]
         if roi.ndim == 3:
-            w = w[..., None]
-        roi += (2.0 * e.glare) * w * np.maximum(roi - _GLARE_FLOOR, 0.0)
-        out[r0:r1, c0:c1] = np.clip(roi + 0.5, 0, 255).astype(np.uint8)
+            w = cv2.merge([w] * roi.shape[2])
+        # sat(I + 2 g w max(I - 150, 0)), in three saturating OpenCV passes
+        over = cv2.subtract(roi, _GLARE_FLOOR)
+        inc = cv2.multiply(over, w, scale=2.0 * e.glare, dtype=cv2.CV_32F)
+        out[r0:r1, c0:c1] = cv2.add(roi, inc, dtype=cv2.CV_8U)
         return out
 
     def _shines_near(self, sx: float, sy: float, radius: float) -> bool:
-        """Whether any glossy texel (tape) lies within ``radius`` m (plus a policy pixel's
-        reach) of the world point (sx, sy)."""
+        """Whether a glossy texel (tape) may lie within ``radius`` m (plus a policy pixel's
+        reach) of the world point (sx, sy): a look-up in the room's glossy mask, pooled into
+        2 cm cells and dilated by that reach (built once per world and radius)."""
         wd = self.world
-        r = (radius + 0.03) / wd.res
-        c, rw = (sx - wd.x0) / wd.res - 0.5, (wd.y1 - sy) / wd.res - 0.5
-        g = wd.scene.glossy
-        if g is None:
+        if wd.scene.glossy is None:
             return True
-        r0, r1 = max(int(rw - r), 0), min(int(rw + r) + 2, g.shape[0])
-        c0, c1 = max(int(c - r), 0), min(int(c + r) + 2, g.shape[1])
-        return r0 < r1 and c0 < c1 and bool(g[r0:r1, c0:c1].any())
+        near = self._glossy_near.get(radius)
+        if near is None:
+            near = self._glossy_near[radius] = _dilated_cells(wd.scene.glossy, wd.res,
+                                                              radius + 0.03)
+        cells, cell = near
+        i = int((wd.y1 - sy) / cell)
+        j = int((sx - wd.x0) / cell)
+        return 0 <= i < cells.shape[0] and 0 <= j < cells.shape[1] and bool(cells[i, j])
 
     def blur_kernel(self) -> tuple[int, int]:
         """(columns, rows) of the motion-blur box in policy pixels: the image moves

@@ -125,13 +125,14 @@ def _condition_rows(road: str):
         return dataclasses.replace(plain, **kw)
 
     full = SceneConfig()
-    lit = only(ambient=full.ambient, window=full.window, lamps=full.lamps, furniture=full.furniture)
+    lit = only(ambient=full.ambient, window=full.window, lamps=full.lamps,
+               furniture=full.furniture)
+    carpet = only(strip_contrast=full.strip_contrast, strip_tint=full.strip_tint,
+                  pile_shading=full.pile_shading, seam_depth=full.seam_depth)
+    along = [1.0, 4.0, 8.0, 12.0]  # m down the road
     rows = [
-        ("lighting", env(), env(lit), [1.0, 4.0, 8.0, 12.0]),
-        ("carpet strips, seams", env(), env(only(strip_contrast=full.strip_contrast,
-                                                 strip_tint=full.strip_tint,
-                                                 pile_shading=full.pile_shading,
-                                                 seam_depth=full.seam_depth)), [1.0, 4.0, 8.0, 12.0]),
+        ("lighting", env(), env(lit), along),
+        ("carpet strips, seams", env(), env(carpet), along),
         ("clutter", env(), env(only(furniture=full.furniture, boxes=full.boxes,
                                     cables=full.cables)), None),
     ]
@@ -168,8 +169,8 @@ def _poses(kind, sim_on, n: int = 4):
         out = []
         for s in np.linspace(0.5, road.length * 0.7, n):
             p, _ = road.point_at(float(s))
-            out.append((p[0], p[1], sim_on.world.scene.window_azimuth + math.pi + 0.3 * (len(out) - 1.5),
-                        0.0, 0.0))
+            behind = sim_on.world.scene.window_azimuth + math.pi  # the window behind the robot
+            out.append((p[0], p[1], behind + 0.3 * (len(out) - 1.5), 0.0, 0.0))
         return out
     out = []
     for i, s in enumerate(np.linspace(0.5, road.length * 0.7, n)):

@@ -209,8 +209,8 @@ def _layout(world: World, cfg: SceneConfig) -> dict:
     rng = np.random.default_rng(_seed("scene", spec.world, spec.base or spec.name))
     xa, xb, ya, yb = _extent(world)
     lay = {"window_azimuth": float(rng.uniform(-math.pi, math.pi))}
-    lay["lamps"] = [(float(rng.uniform(xa + 0.5, xb - 0.5)), float(rng.uniform(ya + 0.5, yb - 0.5)))
-                    for _ in range(cfg.lamps)]
+    lay["lamps"] = [(float(rng.uniform(xa + 0.5, xb - 0.5)),
+                     float(rng.uniform(ya + 0.5, yb - 0.5))) for _ in range(cfg.lamps)]
     lay["strip_angle"] = float(rng.uniform(0, math.pi))
     lo, hi = cfg.strip_width
     span = math.hypot(xb - xa, yb - ya)
@@ -288,7 +288,8 @@ def _carpet(world: World, cfg: SceneConfig, lay: dict) -> np.ndarray | None:
     cx0 = 0.5 * (xs[0] + xs[-1])
     cy0 = 0.5 * (ys[0] + ys[-1])
     a = lay["strip_angle"]
-    u = (ys[:, None] - cy0) * np.float32(math.sin(a)) + (xs[None, :] - cx0) * np.float32(math.cos(a))
+    u = ((ys[:, None] - cy0) * np.float32(math.sin(a))
+         + (xs[None, :] - cx0) * np.float32(math.cos(a)))
     edges = lay["strip_edges"]
     idx = np.clip(np.searchsorted(edges, u) - 1, 0, len(edges) - 2)
     left, width = edges[idx], (edges[idx + 1] - edges[idx])
