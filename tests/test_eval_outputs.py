@@ -112,7 +112,10 @@ def test_config_groups_compose_to_their_schemas():
     cfg = _compose(["policy=mpc"])
     obj = OmegaConf.to_object(cfg)
     assert isinstance(obj, EvaluateConfig) and isinstance(obj.policy, MPCPolicyConfig)
-    assert obj.policy.localization.bias_std == pytest.approx(0.04)
+    assert obj.policy.localization.bias_std == pytest.approx(0.025)
+    assert obj.policy.localization.latency_s == [0.1, 0.3] and not obj.policy.calibrate_slip
+    ideal = OmegaConf.to_object(_compose(["policy=mpc_ideal"])).policy
+    assert ideal.calibrate_slip and ideal.localization.update_interval_s is None
     assert obj.grid.max_speeds == [0.4, 0.25] and obj.duration_s == 300.0
     assert obj.env.road == "rectangle_round"
     assert _compose(["policy=checkpoint", "policy.path=x.pt"]).policy.label == "GVF-BCQ"
