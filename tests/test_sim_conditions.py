@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gvfrl.envs import ImageEffects, JackalLaneEnv
-from gvfrl.envs.camera_sim import _SHADOW_BINS, _centred_box
+from gvfrl.sim.frame_fields import SHADOW_BINS, centred_box
 from gvfrl.sim.camera import JACKAL_CROP, preprocess
 from gvfrl.sim.preview import glare_pose
 from gvfrl.sim.scene import SceneConfig, _illumination, _layout, dress_world, specular_point
@@ -142,8 +142,8 @@ def test_robot_shadow_mask_is_the_swept_footprint():
     np.testing.assert_allclose(m[outside], 1.0, atol=0.01)
     # bins are symmetric: the mirrored direction stores the mirrored mask
     for k in (3, 29, 32):
-        a = fg.shadow_mask(2 * math.pi * k / _SHADOW_BINS, elev, depth)
-        b = fg.shadow_mask(-2 * math.pi * k / _SHADOW_BINS, elev, depth)
+        a = fg.shadow_mask(2 * math.pi * k / SHADOW_BINS, elev, depth)
+        b = fg.shadow_mask(-2 * math.pi * k / SHADOW_BINS, elev, depth)
         if a is not None:
             assert np.abs(a.astype(int) - b[:, ::-1]).max() <= 1
 
@@ -195,7 +195,7 @@ def test_motion_blur_is_a_box_over_the_motion():
     assert np.abs(sim.render_policy().astype(int) - want).max() <= 1
     _set_pose(sim, x, y, yaw, omega=-1.0, v=0.0)
     assert sim.blur_kernel() == (3, 1)  # symmetric in the turn direction
-    np.testing.assert_allclose(_centred_box(4), [0.125, 0.25, 0.25, 0.25, 0.125])
+    np.testing.assert_allclose(centred_box(4), [0.125, 0.25, 0.25, 0.25, 0.125])
 
 
 def test_exposure_jumps_arrive_at_their_rate_and_decay():
@@ -234,7 +234,7 @@ def test_every_condition_is_mirrored_by_the_flip():
         d = np.abs(om["pixels"][0].astype(int) - o["pixels"][0, :, ::-1])
         diffs.append(d.mean())
         assert d.max() <= 2, k
-        assert mir.sim.shadow_bin() == (-env.sim.shadow_bin()) % _SHADOW_BINS
+        assert mir.sim.shadow_bin() == (-env.sim.shadow_bin()) % SHADOW_BINS
         seen["blur"] += env.sim.blur_kernel() != (1, 1)
         seen["shadow"] += env.sim._field_grid(True).stored_shadow_mask(
             env.sim.shadow_bin(), env.sim.world.scene.window_elevation, 0.2) is not None
