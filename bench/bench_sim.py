@@ -41,12 +41,17 @@ def steps_per_second(env, policy, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def make_ours(world: str, sampling: str):
+def make_ours(world: str, sampling: str, plain: bool = False):
     import gymnasium as gym
     import gvfrl.envs  # noqa: F401
     from gvfrl.sim.controllers import CarPurePursuit, PurePursuit
     if world == "jackal":
-        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", policy_sampling=sampling)
+        kw = {}
+        if plain:  # the conditions of issue 13 off: no room, the former effects
+            from gvfrl.envs import ImageEffects
+            kw = dict(scene=None, effects=ImageEffects())
+        env = gym.make("gvfrl/JackalLane-v0", road="rectangle_round", policy_sampling=sampling,
+                       **kw)
         ctrl = PurePursuit(env.unwrapped.road.points, speed=0.4)
     else:
         env = gym.make("gvfrl/TorcsLike-v0", roads=["g-track-1"], policy_sampling=sampling)
@@ -55,9 +60,32 @@ def make_ours(world: str, sampling: str):
     return env, (lambda o, i: ctrl.act(*i["pose"]))
 
 
-def ours(world: str, n: int, sampling: str) -> float:
-    env, policy = make_ours(world, sampling)
+def ours(world: str, n: int, sampling: str, plain: bool = False) -> float:
+    env, policy = make_ours(world, sampling, plain)
     return steps_per_second(env, policy, n)
+
+
+def conditions_cost(rounds: int, chunk: int) -> tuple[float, float]:
+    """Steps/s (thread CPU time, best chunk) of the Jackal env with its conditions off and
+    on, measured in interleaved chunks."""
+    envs = {k: make_ours("jackal", "nearest", plain=k == "plain") for k in ("plain", "full")}
+    state, best = {}, {k: float("inf") for k in envs}
+    for k, (env, policy) in envs.items():
+        obs, info = env.reset(seed=0)
+        for _ in range(50):  # warm up (the shadow masks are stored on first use)
+            obs, r, term, trunc, info = env.step(policy(obs, info))
+        state[k] = (obs, info)
+    for _ in range(rounds):
+        for k, (env, policy) in envs.items():
+            obs, info = state[k]
+            t0 = time.thread_time()
+            for _ in range(chunk):
+                obs, r, term, trunc, info = env.step(policy(obs, info))
+                if term or trunc:
+                    obs, info = env.reset()
+            best[k] = min(best[k], (time.thread_time() - t0) / chunk)
+            state[k] = (obs, info)
+    return 1.0 / best["plain"], 1.0 / best["full"]
 
 
 def render_mad(world: str, sampling: str, frames: int = 8) -> float:
@@ -170,6 +198,14 @@ def main():
         base = highway(max(args.steps // 10, 100))
     except ImportError:
         base = None
+    # the Jackal with the simulator's conditions (room, shadow, glare, blur, exposure; the
+    # default) against the same env with them off: interleaved chunks of 100 steps, each
+    # timed on this thread's CPU clock, the best chunk of each (on a shared machine the
+    # least disturbed one; the chunks carry on along the road, so they cover whole laps)
+    plain, full = conditions_cost(60, 100)
+    emit(name="env_steps_per_s_jackal_conditions", value=round(full, 1), unit="steps/s",
+         target=5000, baseline=round(plain, 1), baseline_name="jackal, conditions off",
+         ratio=round(full / plain, 3), clock="thread_time, best of 60 chunks of 100 steps")
     for world in ("jackal", "torcs"):
         for sampling in ("nearest", "linear"):
             v = ours(world, args.steps, sampling)
