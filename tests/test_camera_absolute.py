@@ -1,0 +1,201 @@
+"""Absolute camera geometry against the camera's own definition (gvfrl/sim/camera.py).
+
+The render tests elsewhere compare render paths that share one ground-projection grid, so a
+camera that saw the world mirrored (or pitched the wrong way) would pass them. Here the
+expected pixel of a ground point is derived independently, by *forward* projection from the
+definition in ``CameraModel``'s docstring (lens ``mount_height`` m above the floor and
+``mount_x`` m ahead of the reference point, tilted down by ``pitch`` rad, pinhole focal
+length ``f`` px, division-model distortion ``p_u = p_d / (1 + k1 |p_d|^2)``, pixel centres at
+integers, ``cx = (width - 1) / 2``), and compared with what the simulator renders: a white
+disk painted on a black floor at a known place relative to the vehicle, for both worlds and
+both render paths (sensor frame and policy image).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from gvfrl.envs.camera_sim import CameraSim, ImageEffects
+from gvfrl.sim.camera import (JACKAL_CAMERA, JACKAL_CROP, TORCS_CAMERA, TORCS_CROP, CameraModel,
+                              CropSpec, PixelGrid)
+from gvfrl.sim.vehicles import Car, CarParams, Jackal
+from gvfrl.sim.worlds import World, load_world
+
+FLOOR, MARK = 20, 250  # gray levels of the floor and of the painted disk
+
+
+def project(cam: CameraModel, X, Y):
+    """Sensor pixel (u, v) (px) seeing the ground point (X fwd, Y left) m, vehicle frame.
+
+    Camera axes in the vehicle frame (X fwd, Y left, Z up): optical axis
+    (cos p, 0, -sin p), image right (0, -1, 0), image down (-sin p, 0, -cos p). The division
+    model is inverted in closed form: r_u = r_d / (1 + k1 r_d^2) gives
+    r_d = (1 - sqrt(1 - 4 k1 r_u^2)) / (2 k1 r_u). Works elementwise on arrays.
+    """
+    p = cam.pitch
+    P = np.stack(np.broadcast_arrays(np.asarray(X, np.float64) - cam.mount_x,
+                                     np.asarray(Y, np.float64), -cam.mount_height), -1)
+    fwd = np.array([math.cos(p), 0.0, -math.sin(p)])
+    right = np.array([0.0, -1.0, 0.0])
+    down = np.array([-math.sin(p), 0.0, -math.cos(p)])
+    z = P @ fwd
+    assert np.all(z > 0), "point behind the camera"
+    xu, yu = (P @ right) / z, (P @ down) / z
+    ru = np.hypot(xu, yu)
+    k = cam.k1
+    safe = np.where(ru > 0, ru, 1.0)
+    rd = (1 - np.sqrt(1 - 4 * k * safe * safe)) / (2 * k * safe) if k else safe
+    s = np.where(ru > 0, rd / safe, 1.0)
+    return cam.cx + cam.f * xu * s, cam.cy + cam.f * yu * s
+
+
+def image_centroid(cam: CameraModel, X: float, Y: float, ax: float, ay: float, n: int = 120):
+    """Sensor-frame centroid (u, v) of the image of the ellipse centred at (X, Y) with
+    semi-axes ``ax`` (along X) and ``ay`` (along Y), m: the forward projection of its points
+    weighted by the area the projection gives them (|det| of its Jacobian, by central
+    differences): the image of a large or near disk is not centred on the image of its
+    centre."""
+    t = (np.arange(n) + 0.5) / n * 2 - 1
+    gx, gy = np.meshgrid(t, t)
+    inside = gx ** 2 + gy ** 2 <= 1
+    Xs, Ys = X + ax * gx[inside], Y + ay * gy[inside]
+    h = 1e-4
+    ux1, vx1 = project(cam, Xs + h, Ys)
+    ux0, vx0 = project(cam, Xs - h, Ys)
+    uy1, vy1 = project(cam, Xs, Ys + h)
+    uy0, vy0 = project(cam, Xs, Ys - h)
+    area = np.abs((ux1 - ux0) * (vy1 - vy0) - (uy1 - uy0) * (vx1 - vx0))
+    u, v = project(cam, Xs, Ys)
+    return float((u * area).sum() / area.sum()), float((v * area).sum() / area.sum())
+
+
+def to_policy(crop: CropSpec, cam: CameraModel, u: float, v: float) -> tuple[float, float]:
+    """Policy-image coordinates (col, row) of sensor point (u, v): policy pixel j averages
+    sensor columns u0 + j * factor ... u0 + (j + 1) * factor - 1."""
+    u0, v0, _, _ = crop.region(cam)
+    return (u - u0 + 0.5) / crop.factor - 0.5, (v - v0 + 0.5) / crop.factor - 0.5
+
+
+# camera, crop, texture resolution (m/texel), ellipses (X, Y, ax, ay) in the vehicle frame (m);
+# the TORCS-like camera looks far and flat, so its ellipses are long along X
+WORLDS = {
+    "jackal": (JACKAL_CAMERA, JACKAL_CROP, 0.002,
+               [(0.9, 0.25, 0.05, 0.04), (1.3, -0.35, 0.06, 0.05), (0.7, 0.0, 0.04, 0.04)]),
+    "torcs": (TORCS_CAMERA, TORCS_CROP, 0.04,
+              [(14.0, 4.0, 3.0, 1.2), (18.0, -5.0, 5.0, 2.0), (11.0, 0.0, 2.0, 1.0)]),
+}
+POSE = (3.0, -2.0, 0.7)  # vehicle pose in the world (m, m, rad): not the identity on purpose
+
+
+def _vehicle_to_world(X, Y, pose=POSE):
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    return x + c * X - s * Y, y + s * X + c * Y
+
+
+def make_sim(world: str, ellipses, **kw) -> CameraSim:
+    """A CameraSim on a black floor with white ellipses (X, Y, ax, ay) given in the vehicle
+    frame, the vehicle at :data:`POSE`, image effects off."""
+    cam, crop, res, _ = WORLDS[world]
+    base = load_world(world, "oval" if world == "jackal" else "forza")
+    far = 1.5 * max(math.hypot(X, Y) + ax for X, Y, ax, _ in ellipses) + 1.0  # beyond: floor
+    x0, y1 = POSE[0] - far, POSE[1] + far
+    n = int(2 * far / res)
+    gray = np.full((n, n), FLOOR, np.uint8)
+    t = np.linspace(0, 2 * math.pi, 200, endpoint=False)
+    for X, Y, ax, ay in ellipses:
+        wx, wy = _vehicle_to_world(X + ax * np.cos(t), Y + ay * np.sin(t))
+        px = np.stack([(wx - x0) / res - 0.5, (y1 - wy) / res - 0.5], 1)  # World's convention
+        cv2.fillPoly(gray, [np.round(px * 16).astype(np.int32)], MARK, cv2.LINE_AA, 4)
+    color = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR) if world == "jackal" else None
+    w = World(base.spec, base.road, color, gray, x0, y1, res)
+    vehicle = Jackal() if world == "jackal" else Car(CarParams())
+    sim = CameraSim(w, vehicle, cam, crop, effects=ImageEffects.none(), actuation_noise=False,
+                    background=FLOOR, **kw)
+    vehicle.reset(*POSE)
+    return sim
+
+
+def blob_centroid(img: np.ndarray) -> tuple[float, float]:
+    """Intensity-weighted centroid (col, row) of what is brighter than the floor."""
+    g = img if img.ndim == 2 else img[..., 1]
+    w = np.clip(g.astype(np.float64) - FLOOR, 0, None)
+    assert w.sum() > 0, "the ellipse is not in view"
+    rows, cols = np.indices(g.shape)
+    return float((w * cols).sum() / w.sum()), float((w * rows).sum() / w.sum())
+
+
+@pytest.mark.parametrize("cam", [JACKAL_CAMERA, TORCS_CAMERA], ids=["jackal", "torcs"])
+def test_centre_pixel_sees_the_ground_at_height_over_tan_pitch(cam):
+    """The optical axis, tilted down by ``pitch`` from ``mount_height``, meets the floor
+    ``mount_height / tan(pitch)`` ahead of the lens, on the vehicle's centreline."""
+    expect = (cam.mount_x + cam.mount_height / math.tan(cam.pitch), 0.0)
+    grid = PixelGrid(cam, np.array([cam.cx, cam.cx + 1.0]), np.array([cam.cy, cam.cy + 1.0]))
+    np.testing.assert_allclose(grid.xy[0, 0], expect, atol=1e-5)
+    np.testing.assert_allclose(project(cam, *expect), (cam.cx, cam.cy), atol=1e-9)
+    # one pixel to the right of the centre sees a point to the vehicle's right (Y < 0)
+    assert grid.xy[0, 1, 1] < 0
+    # one pixel lower sees the floor closer to the vehicle
+    assert grid.xy[1, 0, 0] < grid.xy[0, 0, 0]
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_pixel_grid_inverts_the_forward_projection(world):
+    """PixelGrid's ground point of the (sub)pixel the forward model predicts is the point."""
+    cam = WORLDS[world][0]
+    for X, Y, _, _ in WORLDS[world][3]:
+        u, v = project(cam, X, Y)
+        grid = PixelGrid(cam, np.array([u, u + 1.0]), np.array([v, v + 1.0]))
+        np.testing.assert_allclose(grid.xy[0, 0], (X, Y), rtol=1e-5, atol=1e-5 * X)
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_sensor_frame_shows_a_ground_point_at_its_predicted_pixel(world):
+    cam = WORLDS[world][0]
+    for X, Y, ax, ay in WORLDS[world][3]:
+        frame = make_sim(world, [(X, Y, ax, ay)]).render_sensor()
+        assert frame.shape == (cam.height, cam.width, 3)
+        u, v = project(cam, X, Y)
+        assert frame[round(float(v)), round(float(u)), 1] == MARK  # the centre's pixel: on it
+        eu, ev = image_centroid(cam, X, Y, ax, ay)
+        cu, cv = blob_centroid(frame)
+        # one sample per pixel aliases a small blob's centroid: up to 0.25 px measured
+        assert abs(cu - eu) < 0.4 and abs(cv - ev) < 0.4, ((X, Y), (eu, ev), (cu, cv))
+
+
+@pytest.mark.parametrize("sampling", ["nearest", "linear"])
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_policy_image_shows_a_ground_point_at_its_predicted_pixel(world, sampling):
+    cam, crop = WORLDS[world][:2]
+    for X, Y, ax, ay in WORLDS[world][3]:
+        img = make_sim(world, [(X, Y, ax, ay)], policy_sampling=sampling).render_policy()
+        assert img.shape[::-1] == crop.out_size()
+        ej, ei = to_policy(crop, cam, *image_centroid(cam, X, Y, ax, ay))
+        cj, ci = blob_centroid(img)
+        # supersampled 2x2 per pixel: up to 0.2 px of aliasing measured
+        assert abs(cj - ej) < 0.25 and abs(ci - ei) < 0.25, ((X, Y), (ej, ei), (cj, ci))
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_object_on_the_left_appears_in_the_left_half(world):
+    """An ellipse left of the vehicle (Y > 0) is in the left half of both images; the same
+    ellipse on the right (Y < 0) in the right half, at the mirrored column."""
+    cam, crop = WORLDS[world][:2]
+    X, Y, ax, ay = WORLDS[world][3][0]
+    assert Y > 0
+    w_policy = crop.out_size()[0]
+    left = make_sim(world, [(X, Y, ax, ay)])
+    right = make_sim(world, [(X, -Y, ax, ay)])
+    ul, _ = blob_centroid(left.render_sensor())
+    ur, _ = blob_centroid(right.render_sensor())
+    assert ul < cam.cx < ur
+    # the pixel grid is symmetric about cx, so the two images are mirrors (up to the texture)
+    assert (ul + ur) / 2 == pytest.approx(cam.cx, abs=0.1)
+    jl, _ = blob_centroid(left.render_policy())
+    jr, _ = blob_centroid(right.render_policy())
+    assert jl < (w_policy - 1) / 2 < jr
+    assert (jl + jr) / 2 == pytest.approx((w_policy - 1) / 2, abs=0.05)
