@@ -134,3 +134,48 @@ def test_serial_grid_applies_and_restores_policy_torch_threads(monkeypatch):
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+class _VaryingOverLimit:
+    """Pure pursuit steering plus a jolt every 7th step beyond the steering box, and a speed
+    command that varies between 0.3 and 0.9 m/s: above the run's 0.25 m/s limit most of the
+    time, below it some of the time."""
+
+    def __init__(self):
+        self.pp, self.k = PurePursuitPolicy(), 0
+
+    def reset(self, env):
+        self.pp.reset(env)
+        self.k = 0
+
+    def act(self, obs, info):
+        steer, _ = self.pp.act(obs, info)
+        self.k += 1
+        jolt = 2.5 * (-1) ** (self.k // 7) if self.k % 7 == 0 else 0.0
+        return np.array([steer + jolt, 0.6 + 0.3 * math.sin(0.9 * self.k) - (self.k % 11 == 0) * 0.5])
+
+
+def test_metrics_are_computed_from_the_applied_action():
+    """The run's jerks come from the clipped (applied) action, not from the raw command."""
+    from gvfrl.evaluation.metrics import run_metrics
+
+    spec = RunSpec("VARY", "oval", "ccw", 0.25, 8.0)
+    res = run_one(_cfg(), spec, policy=_VaryingOverLimit())
+    tr = res.trace
+    assert not res.metrics.left_lane
+    # the trace's applied columns are the command clipped to the action box
+    np.testing.assert_array_equal(tr["target_speed"], np.float32(np.clip(tr["cmd_speed"], 0, 0.25)))
+    np.testing.assert_array_equal(tr["steer"],
+                                  np.float32(np.clip(tr["cmd_steer"], -math.pi / 2, math.pi / 2)))
+    assert (tr["cmd_speed"] > 0.25).mean() > 0.5 and (tr["cmd_speed"] < 0.25).any()
+    assert (np.abs(tr["cmd_steer"]) > math.pi / 2).any()
+
+    def metrics_of(steer, speed):
+        return run_metrics(tr["reward"], tr["speed"], tr["alpha"], tr["beta"],
+                           np.stack([steer, speed], 1), hz=10.0, left_lane=res.metrics.left_lane)
+
+    applied = metrics_of(tr["steer"], tr["target_speed"])
+    raw = metrics_of(tr["cmd_steer"], tr["cmd_speed"])
+    assert res.metrics == applied
+    for name in ("jerk1_steer", "jerk2_steer", "jerk1_speed", "jerk2_speed"):
+        assert getattr(raw, name) > 1.5 * getattr(applied, name) > 0, name
