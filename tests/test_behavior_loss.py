@@ -131,3 +131,36 @@ def test_bad_arguments():
     loss = BehaviorLoss(disc(), UniformBox.jackal())
     with pytest.raises(KeyError, match="action"):
         loss(data().exclude("action"))
+
+
+@pytest.mark.parametrize("reduction", ["none", "mean"])
+def test_renamed_keys_give_the_default_keys_loss(reduction):
+    """set_keys(action=..., logit=..., label=...) on renamed data: the same value as the
+    default keys on the original data (same discriminator weights, same relabelling draw)."""
+    default = BehaviorLoss(disc(seed=4), UniformBox.jackal(), reduction=reduction)
+    renamed = BehaviorLoss(disc(seed=4, action_key="act", out_key="g"), UniformBox.jackal(),
+                           reduction=reduction)
+    renamed.set_keys(action="act", logit="g", label="is_data")
+    td = data()
+    td_renamed = td.clone().rename_key_("action", "act")
+    torch.manual_seed(11)
+    want = default(td)
+    torch.manual_seed(11)
+    got = renamed(td_renamed)
+    for key in ("loss_behavior", "accuracy", "g_data", "g_proposal"):
+        torch.testing.assert_close(got[key], want[key], rtol=0, atol=0)
+    torch.manual_seed(11)
+    batch = renamed.relabel(td_renamed)
+    assert "is_data" in batch.keys() and "behavior_label" not in batch.keys()
+    assert "act" in batch.keys() and "action" not in batch.keys()
+    assert renamed.in_keys == ["observation", "act"]
+
+
+def test_a_wrong_key_raises_naming_it():
+    loss = BehaviorLoss(disc(action_key="act", out_key="g"), UniformBox.jackal())
+    loss.set_keys(action="act", logit="logit_typo")
+    with pytest.raises(KeyError, match="logit_typo"):
+        loss(data(action_key="act"))
+    loss.set_keys(action="action_typo", logit="g")
+    with pytest.raises(KeyError, match="action_typo"):
+        loss(data(action_key="act"))

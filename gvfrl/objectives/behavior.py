@@ -155,7 +155,11 @@ class BehaviorLoss(LossModule):
         with self.discriminator_params.to_module(self.discriminator), \
                 autocast(self.autocast_dtype, batch.device or "cpu"):
             batch = self.discriminator(batch)
-        logit = batch.get(self.tensor_keys.logit)
+        logit = batch.get(self.tensor_keys.logit, None)
+        if logit is None:
+            raise KeyError(f"BehaviorLoss: the discriminator wrote no {self.tensor_keys.logit!r} "
+                           f"(its out_keys: {self.discriminator.out_keys}); set_keys(logit=...) "
+                           f"must name its output")
         logit = logit.reshape(batch.shape).to(torch.float32)
         label = batch.get(self.tensor_keys.label)
         loss = reduce_per_sample(F.binary_cross_entropy_with_logits(logit, label, reduction="none"), self.reduction)
