@@ -171,3 +171,58 @@ def test_bad_arguments():
         make_ir(discriminator(), rho_range=(1.0, 0.5))
     with pytest.raises(TypeError, match="log_prob"):
         ImportanceRatio(discriminator(), object(), UniformBox.jackal())
+
+
+class KnownImageLogit(nn.Module):
+    """logit = 2 steer - 3 target_speed + 0.5 last_steer + 0.7 speed
+    + 1.5 (mean of the image's left half - mean of its right half) / 255:
+    every input, the image's left-right orientation included, changes rho."""
+
+    def forward(self, pixels, speed, last_action, action):
+        w = pixels.shape[-1]
+        img = pixels.float() / 255.0
+        lr = img[..., : w // 2].mean((-3, -2, -1)) - img[..., w - w // 2:].mean((-3, -2, -1))
+        return (2.0 * action[..., 0] - 3.0 * action[..., 1] + 0.5 * last_action[..., 0]
+                + 0.7 * speed.reshape(lr.shape) + 1.5 * lr)
+
+
+def test_offline_replay_extend_stores_the_formula_rho_for_plain_and_mirrored_rows(tmp_path):
+    """OfflineReplay.extend(vindex) with an ImportanceRatio: stored rho = tau (1 - g) /
+    (g eta), computed here by hand from the dataset rows, mirrored for odd virtual indices
+    (image flipped left-right, steering and last steering negated)."""
+    from gvfrl.data import OfflineReplay
+    from gvfrl.data.synthetic import make_synthetic_dataset
+
+    ds = make_synthetic_dataset(60, 6, 10, n_bags=3, seed=4, path=tmp_path / "data")
+    disc = TensorDictModule(KnownImageLogit(), in_keys=["pixels", "speed", "last_action", "action"],
+                            out_keys=["behavior_logit"])
+    std = (0.5, 0.3)
+    ir = ImportanceRatio(disc, LastActionGaussian(std), UniformBox.jackal(), rho_range=(0.0, 1e6))
+    replay = OfflineReplay(ds, 200, importance=ir, flip=True)
+    rows = replay.transition_rows()
+    vindex = torch.stack([2 * rows, 2 * rows + 1], 1).reshape(-1)[torch.randperm(2 * len(rows))]
+    replay.extend(vindex)
+    stored = replay.stored()
+    assert torch.equal(stored["vindex"], vindex)
+
+    v = vindex.numpy()
+    r, flipped = v >> 1, (v & 1).astype(bool)
+    sign = np.where(flipped, -1.0, 1.0)
+    pix = ds["pixels"].numpy()[r].astype(np.float64) / 255.0
+    pix[flipped] = pix[flipped][..., ::-1]
+    a = ds["action"].numpy()[r].astype(np.float64)
+    la = ds["last_action"].numpy()[r].astype(np.float64)
+    a[:, 0] *= sign
+    la[:, 0] *= sign
+    speed = ds["speed"].numpy()[r].astype(np.float64)
+    lr = pix[..., :5].mean((1, 2, 3)) - pix[..., 5:].mean((1, 2, 3))
+    logit = 2 * a[:, 0] - 3 * a[:, 1] + 0.5 * la[:, 0] + 0.7 * speed + 1.5 * lr
+    g = np.clip(1 / (1 + np.exp(-logit)), 1e-3, 1 - 1e-3)
+    s = np.asarray(std)
+    tau = np.prod(np.exp(-0.5 * ((a - la) / s) ** 2) / (s * np.sqrt(2 * np.pi)), axis=1)
+    ref = tau * (1 - g) / (g / math.pi)  # eta = 1 / (pi rad * 1 m/s)
+    np.testing.assert_allclose(stored["rho"].numpy(), ref, rtol=2e-4)
+    # the mirrored copies have their own rho (not the plain row's)
+    plain = dict(zip(v[~flipped] >> 1, ref[~flipped]))
+    assert all(abs(plain[k] - x) > 1e-3 * x for k, x in zip(v[flipped] >> 1, ref[flipped]))
+    assert replay.rho_bar == pytest.approx(ref.mean(), rel=1e-4)
