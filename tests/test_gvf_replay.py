@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -199,3 +201,126 @@ def test_sampled_batch_is_consistent_and_flipped_last(dataset):
     plain = batch["vindex"] & 1 == 0
     assert torch.equal(batch["next", "pixels"][plain], dataset["pixels"][rows[plain] + 1])
     assert torch.equal(batch["pixels"][~plain], dataset["pixels"][rows[~plain]].flip(-1))
+
+
+# --------------------------------------------------- rho against the formula, by hand
+def _rho_by_hand(logit, action, last_action, tau_std, eta_low, eta_high, g_min, rho_range):
+    """rho = tau(a|s) (1 - g) / (g eta(a|s)), g = sigmoid(logit) clamped to [g_min, 1 - g_min],
+    tau = N(a; last_action, diag(tau_std^2)), eta uniform on [eta_low, eta_high] (float64)."""
+    g = np.clip(1.0 / (1.0 + np.exp(-np.asarray(logit, np.float64))), g_min, 1 - g_min)
+    a, la, s = (np.asarray(x, np.float64) for x in (action, last_action, tau_std))
+    tau = np.prod(np.exp(-0.5 * ((a - la) / s) ** 2) / (s * math.sqrt(2 * math.pi)), axis=1)
+    eta = 1.0 / np.prod(np.asarray(eta_high, np.float64) - np.asarray(eta_low, np.float64))
+    return np.clip(tau * (1 - g) / (g * eta), *rho_range)
+
+
+def _spread_logits(disc, td, spread: float) -> None:
+    """Rescale the discriminator's output layer so that its logits on ``td`` have median 0 and
+    standard deviation ``spread`` (a fresh network's are all alike: the g clamp and the rho
+    clipping would go unexercised)."""
+    last = [m for m in disc.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        disc.eval()
+        logit = disc(td.select(*disc.in_keys).clone())["behavior_logit"].reshape(-1)
+        disc.train()
+        scale = spread / logit.std()
+        last.weight.mul_(scale)
+        last.bias.sub_(logit.median()).mul_(scale)
+
+
+def test_ddpg_replay_rho_is_the_formula_of_the_discriminator_output():
+    """GVF-DDPG's replay: stored rho = tau (1 - g) / (g eta) with g from the discriminator's
+    logit (eval mode), tau = N(last_action, tau_std^2), eta = U(eta box), clamps from the
+    config: computed here from the logit, not by ImportanceRatio.compute_rho."""
+    from omegaconf import OmegaConf
+    from tensordict import TensorDict
+
+    from gvfrl.agents.ddpg import OnlineDDPGAgent
+    from gvfrl.agents.ddpg_config import DDPGAlgoConfig
+    from gvfrl.data import TransitionReplay
+
+    cfg = OmegaConf.structured(DDPGAlgoConfig(agent="gvf_ddpg", name="gvf_ddpg", light=True,
+                                              hidden=[16, 16], g_min=0.05, rho_range=[0.02, 20.0]))
+    torch.manual_seed(0)
+    agent = OnlineDDPGAgent(cfg, 100.0)
+    n = 24
+    g = torch.Generator().manual_seed(3)
+    last = 1.6 * torch.rand(n, 2, generator=g) - 0.8
+    action = (last + 0.25 * torch.randn(n, 2, generator=g)).clamp(-1, 1)
+    obs = lambda: {"pixels": torch.randint(0, 256, (n, 1, 64, 128), dtype=torch.uint8, generator=g),  # noqa: E731
+                   "speed": 100 * torch.rand(n, 1, generator=g)}
+    nxt = {**obs(), "last_action": action, "cumulant": torch.rand(n, 2, generator=g),
+           "done": torch.zeros(n, 1, dtype=torch.bool), "terminated": torch.zeros(n, 1, dtype=torch.bool)}
+    td = TensorDict({**obs(), "last_action": last, "action": action, "next": TensorDict(nxt, [n])}, [n])
+    _spread_logits(agent.discriminator, td, 3.0)
+    with torch.no_grad():
+        agent.discriminator.eval()
+        logit = agent.discriminator(td.select(*agent.discriminator.in_keys).clone())["behavior_logit"]
+        agent.discriminator.train()
+    ref = _rho_by_hand(logit.reshape(n).numpy(), action.numpy(), last.numpy(), cfg.tau_std,
+                       cfg.eta_low, cfg.eta_high, cfg.g_min, cfg.rho_range)
+    assert (ref == cfg.rho_range[0]).any() and (ref == cfg.rho_range[1]).any()  # clips exercised
+    assert ((ref > cfg.rho_range[0]) & (ref < cfg.rho_range[1])).sum() >= n // 3
+    gl = np.clip(1 / (1 + np.exp(-logit.double().numpy())), cfg.g_min, 1 - cfg.g_min)
+    assert (gl == cfg.g_min).any() or (gl == 1 - cfg.g_min).any()  # the g clamp exercised
+    replay = TransitionReplay(64, importance=agent.importance(), generator=torch.Generator().manual_seed(0))
+    replay.extend(td)
+    np.testing.assert_allclose(replay.buffer.storage[:n]["rho"].numpy(), ref, rtol=2e-4)
+    assert agent.discriminator.training  # evaluated in eval mode, mode restored
+
+
+def _disc_rho_by_hand(disc, dataset, vindex, cfg):
+    """The rho of virtual indices under ``disc`` by hand: dataset rows gathered and mirrored
+    here (odd index: image flipped left-right, steering and last steering negated)."""
+    from tensordict import TensorDict
+
+    v = vindex.numpy()
+    r, flipped = v >> 1, torch.from_numpy((v & 1).astype(bool))
+    pixels = dataset["pixels"][torch.from_numpy(r)].clone()
+    pixels[flipped] = pixels[flipped].flip(-1)
+    sign = torch.where(flipped, -1.0, 1.0)
+    action = dataset["action"][torch.from_numpy(r)].clone()
+    last = dataset["last_action"][torch.from_numpy(r)].clone()
+    action[:, 0] *= sign
+    last[:, 0] *= sign
+    td = TensorDict({"pixels": pixels, "speed": dataset["speed"][torch.from_numpy(r)].unsqueeze(-1),
+                     "last_action": last, "action": action}, [len(v)])
+    with torch.no_grad():
+        was = disc.training
+        disc.eval()
+        logit = disc(td)["behavior_logit"].reshape(-1).double().numpy()
+        disc.train(was)
+    return _rho_by_hand(logit, action.numpy(), last.numpy(), cfg.tau_std, cfg.eta_low, cfg.eta_high,
+                        cfg.g_min, cfg.rho_range)
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_refresh_every_recomputes_stored_rho_during_training(tmp_path):
+    """GVFTrainConfig.refresh_every = k: training itself recomputes every stored rho at step
+    k (before that step's updates), with the discriminator as it is then; before step k the
+    warmup items keep the rho of the initial discriminator. Checked against rho by hand."""
+    import copy
+
+    from gvfrl.gvf import GVFTrainConfig, GVFTrainer
+
+    h, w, k = 12, 24, 4
+    ds = make_synthetic_dataset(120, h, w, n_bags=3, seed=5, path=tmp_path / "data")
+    cfg = GVFTrainConfig(capacity=400, warmup=48, batch_size=16, total_updates=k + 1, light=True,
+                         image_hw=(h, w), push_chunk=8, push_per_update=8, refresh_every=k,
+                         lr_behavior=3e-2, seed=3, tau_std=(0.6, 0.3), rho_range=(0.0, 1e4))
+    trainer = GVFTrainer.offline(cfg, ds)
+    disc0 = copy.deepcopy(trainer.discriminator)
+    trainer.train(k)  # steps 0 .. k-1: no refresh
+    disc_k = copy.deepcopy(trainer.discriminator)
+    stored = trainer.replay.stored()
+    warm = stored["vindex"][: cfg.warmup]
+    np.testing.assert_allclose(stored["rho"][: cfg.warmup].numpy(), _disc_rho_by_hand(disc0, ds, warm, cfg),
+                               rtol=2e-4)
+    # ... and the discriminator has moved since: its rho differ from the stored ones
+    assert not np.allclose(_disc_rho_by_hand(disc_k, ds, warm, cfg), stored["rho"][: cfg.warmup].numpy(),
+                           rtol=1e-2)
+    trainer.train(1)  # step k: feed, refresh with disc_k, then update
+    stored = trainer.replay.stored()
+    assert len(stored) == cfg.warmup + k * cfg.push_per_update
+    np.testing.assert_allclose(stored["rho"].numpy(), _disc_rho_by_hand(disc_k, ds, stored["vindex"], cfg),
+                               rtol=2e-4)
