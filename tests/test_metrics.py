@@ -68,3 +68,32 @@ def test_reward_formula_matches_paper_table_iv_order_of_magnitude():
     assert m.duration_s == pytest.approx(300.0)
     assert m.reward_per_s == pytest.approx(10 * v * (math.cos(b) - a))
     assert 2.5 < m.reward_per_s < 3.0  # the paper prints 2.6835
+
+
+# ---------------------------------------------------- tests for surviving mutants (docs/mutation.md)
+def test_left_lane_defaults_to_false_and_empty_run_message():
+    m = run_metrics([1.0, 2.0], [0.2] * 2, [0.1] * 2, [0.1] * 2, np.zeros((2, 2)))
+    assert m.left_lane is False
+    with pytest.raises(ValueError, match=r"^run_metrics: empty run \(0 steps\)$"):
+        run_metrics([], [], [], [], np.zeros((0, 2)))
+
+
+def test_float32_inputs_are_accumulated_in_float64():
+    """Every average and jerk is computed in float64 from the given values (a float32 trace
+    of a 300 s run is summed without float32 rounding): equal to the float64 computation."""
+    rng = np.random.default_rng(0)
+    T = 3000
+    r, v, al, be = (rng.normal(size=T).astype(np.float32) for _ in range(4))
+    act = rng.normal(size=(T, 2)).astype(np.float32)
+    m = run_metrics(r, v, al, be, act, hz=10.0)
+    r64, al64, be64, a64 = (x.astype(np.float64) for x in (r, al, be, act))
+    assert m.reward_per_s == r64.sum() / (T / 10.0)
+    assert m.avg_speed == v.astype(np.float64).mean()
+    assert m.avg_abs_alpha == np.abs(al64).mean()
+    assert m.avg_abs_beta == np.abs(be64).mean()
+    d1 = np.diff(a64, axis=0)
+    assert m.jerk1_steer == np.abs(d1[:, 0]).mean() and m.jerk1_speed == np.abs(d1[:, 1]).mean()
+    d2 = np.diff(d1, axis=0)
+    assert m.jerk2_steer == np.abs(d2[:, 0]).mean() and m.jerk2_speed == np.abs(d2[:, 1]).mean()
+    # and the float32 computation would differ: the test can tell
+    assert np.float32(r.sum()) / np.float32(T / 10.0) != m.reward_per_s

@@ -56,7 +56,7 @@ def run_metrics(rewards, speeds, alphas, betas, actions, hz: float = 10.0,
     j1v, j2v = _jerks(a[:, 1])
     return RunMetrics(
         reward_per_s=float(r.sum() / (T / hz)),
-        avg_speed=float(np.mean(speeds)),
+        avg_speed=float(np.mean(np.asarray(speeds, np.float64))),
         avg_abs_alpha=float(alpha.mean()),
         avg_abs_beta=float(np.abs(np.asarray(betas, np.float64)).mean()),
         near_out_of_lane=float((alpha > NEAR_OUT_OF_LANE).mean()),
