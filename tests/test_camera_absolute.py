@@ -199,3 +199,38 @@ def test_object_on_the_left_appears_in_the_left_half(world):
     jr, _ = blob_centroid(right.render_policy())
     assert jl < (w_policy - 1) / 2 < jr
     assert (jl + jr) / 2 == pytest.approx((w_policy - 1) / 2, abs=0.05)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_pitch_shake_sees_the_crop_shifted_by_f_times_pitch(world, sign):
+    """A camera shake of pitch d rad (and no roll) shifts the sensor image by f d px
+    (``CameraSim._shake_affine``: the image row v shows what row v + f d shows unshaken). With
+    f d a whole number of policy pixels, the shaken policy image is the unshaken policy image
+    of the crop moved f d px down (lower rows: nearer floor), pixel for pixel."""
+    cam, crop = WORLDS[world][:2]
+    base = load_world(world, "oval" if world == "jackal" else "forza")
+    shift = sign * crop.factor  # sensor px: one policy row
+    # the same-sized crop, ``shift`` px lower: its region starts at v0 + shift
+    moved = CropSpec(crop.crop_w, crop.crop_h + 2 * shift, crop.top + 2 * shift, crop.factor)
+    assert moved.region(cam)[1] == crop.region(cam)[1] + shift and moved.out_size() == crop.out_size()
+
+    def sim(c):
+        vehicle = Jackal() if world == "jackal" else Car(CarParams())
+        s = CameraSim(base, vehicle, cam, c, effects=ImageEffects.none(), actuation_noise=False)
+        s.reset(np.random.default_rng(0), s=3.0, offset=0.05, heading=0.1)
+        return s
+
+    shaken = sim(crop)
+    shaken.shake = (shift / cam.f, 0.0)
+    img = shaken.render_policy()
+    ref = sim(moved).render_policy()
+    np.testing.assert_array_equal(img, ref)
+    assert not np.array_equal(img, sim(crop).render_policy())  # the shake did move the image
+
+
+def test_sample_affine_default_destination_is_the_full_grid():
+    grid = PixelGrid.policy(JACKAL_CAMERA, JACKAL_CROP, 2, margin=(5, 3))
+    A = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, -3.0]])
+    np.testing.assert_array_equal(grid.sample_affine(A), grid.sample_affine(A, inner=False))
+    assert not np.array_equal(grid.sample_affine(A), grid.sample_affine(A, inner=True))
