@@ -21,7 +21,7 @@ import pytest
 
 from gvfrl.envs.camera_sim import CameraSim, ImageEffects
 from gvfrl.sim.camera import (JACKAL_CAMERA, JACKAL_CROP, TORCS_CAMERA, TORCS_CROP, CameraModel,
-                              CropSpec, PixelGrid)
+                              CropSpec, PixelGrid, preprocess)
 from gvfrl.sim.vehicles import Car, CarParams, Jackal
 from gvfrl.sim.worlds import World, load_world
 
@@ -234,3 +234,38 @@ def test_sample_affine_default_destination_is_the_full_grid():
     A = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, -3.0]])
     np.testing.assert_array_equal(grid.sample_affine(A), grid.sample_affine(A, inner=False))
     assert not np.array_equal(grid.sample_affine(A), grid.sample_affine(A, inner=True))
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_preprocess_is_the_appendix_crop_and_block_average(world):
+    """preprocess(frame): centre crop crop_w x crop_h, drop the top ``top`` rows, average
+    factor x factor blocks, BGR -> gray (0.299 R + 0.587 G + 0.114 B), by hand on a random
+    frame (+-1 gray level: OpenCV rounds twice)."""
+    cam, crop = WORLDS[world][:2]
+    rng = np.random.default_rng(1)
+    frame = rng.integers(0, 256, (cam.height, cam.width, 3), dtype=np.uint8)
+    r0 = (cam.height - crop.crop_h) // 2 + crop.top
+    c0 = (cam.width - crop.crop_w) // 2
+    roi = frame[r0:r0 + crop.crop_h - crop.top, c0:c0 + crop.crop_w].astype(np.float64)
+    f = crop.factor
+    h, w = roi.shape[0] // f, roi.shape[1] // f
+    blocks = roi.reshape(h, f, w, f, 3).mean((1, 3))
+    expect = blocks @ np.array([0.114, 0.587, 0.299])  # BGR weights
+    out = preprocess(frame, crop)
+    assert out.shape == (h, w) == crop.out_size()[::-1] and out.dtype == np.uint8
+    assert np.abs(out - expect).max() <= 1.0
+    gray = frame[..., 1]  # a gray frame: block averages only
+    out_gray = preprocess(gray, crop)
+    assert np.abs(out_gray - roi[..., 1].reshape(h, f, w, f).mean((1, 3))).max() <= 0.5 + 1e-9
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_preprocessed_sensor_frame_shows_a_ground_point_at_its_predicted_pixel(world):
+    """The third way to the policy image (the appendix's preprocessing of the sensor frame)
+    puts the ellipse where the forward model says."""
+    cam, crop = WORLDS[world][:2]
+    X, Y, ax, ay = WORLDS[world][3][0]
+    img = preprocess(make_sim(world, [(X, Y, ax, ay)]).render_sensor(), crop)
+    ej, ei = to_policy(crop, cam, *image_centroid(cam, X, Y, ax, ay))
+    cj, ci = blob_centroid(img)
+    assert abs(cj - ej) < 0.25 and abs(ci - ei) < 0.25, ((ej, ei), (cj, ci))
