@@ -21,7 +21,7 @@ import pytest
 
 from gvfrl.envs.camera_sim import CameraSim, ImageEffects
 from gvfrl.sim.camera import (JACKAL_CAMERA, JACKAL_CROP, TORCS_CAMERA, TORCS_CROP, CameraModel,
-                              CropSpec, PixelGrid, preprocess)
+                              CropSpec, PixelGrid, Renderer, preprocess)
 from gvfrl.sim.vehicles import Car, CarParams, Jackal
 from gvfrl.sim.worlds import World, load_world
 
@@ -74,9 +74,11 @@ def image_centroid(cam: CameraModel, X: float, Y: float, ax: float, ay: float, n
 
 
 def to_policy(crop: CropSpec, cam: CameraModel, u: float, v: float) -> tuple[float, float]:
-    """Policy-image coordinates (col, row) of sensor point (u, v): policy pixel j averages
-    sensor columns u0 + j * factor ... u0 + (j + 1) * factor - 1."""
-    u0, v0, _, _ = crop.region(cam)
+    """Policy-image coordinates (col, row) of sensor point (u, v), from the appendix's crop:
+    centre crop_w x crop_h, drop the top ``top`` rows, policy pixel j averages sensor columns
+    u0 + j * factor ... u0 + (j + 1) * factor - 1."""
+    u0 = (cam.width - crop.crop_w) / 2
+    v0 = (cam.height - crop.crop_h) / 2 + crop.top
     return (u - u0 + 0.5) / crop.factor - 0.5, (v - v0 + 0.5) / crop.factor - 0.5
 
 
@@ -269,3 +271,66 @@ def test_preprocessed_sensor_frame_shows_a_ground_point_at_its_predicted_pixel(w
     ej, ei = to_policy(crop, cam, *image_centroid(cam, X, Y, ax, ay))
     cj, ci = blob_centroid(img)
     assert abs(cj - ej) < 0.25 and abs(ci - ei) < 0.25, ((ej, ei), (cj, ci))
+
+
+@pytest.mark.parametrize("supersample", [1, 2, 3])
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_policy_grid_samples_the_centres_of_each_pixels_sub_blocks(world, supersample):
+    """Policy pixel (i, j) averages the sensor block of rows v0 + i f .. v0 + (i + 1) f - 1
+    (f = factor); its supersample^2 samples sit at the centres of that block's sub-blocks:
+    v0 + i f + (k + 1/2) f / supersample - 1/2 (pixel centres at integers)."""
+    cam, crop = WORLDS[world][:2]
+    f = crop.factor
+    u0 = (cam.width - crop.crop_w) // 2
+    v0 = (cam.height - crop.crop_h) // 2 + crop.top
+    w, h = crop.crop_w // f, (crop.crop_h - crop.top) // f
+    sub = (np.arange(supersample) + 0.5) * f / supersample - 0.5
+    us = (u0 + f * np.arange(w)[:, None] + sub).reshape(-1)
+    vs = (v0 + f * np.arange(h)[:, None] + sub).reshape(-1)
+    grid = PixelGrid.policy(cam, crop, supersample)
+    assert grid.shape == (h * supersample, w * supersample)
+    assert (grid.u0, grid.v0, grid.du, grid.dv) == pytest.approx(
+        (us[0], vs[0], f / supersample, f / supersample))
+    np.testing.assert_allclose(grid.xy, PixelGrid(cam, us, vs).xy, rtol=1e-6)
+
+
+def test_margin_extends_the_grid_with_the_same_spacing():
+    """``margin=(rows, cols)``: the full grid is the grid of the sample positions extended by
+    that many samples of the same spacing on each side; the inner part is the plain grid."""
+    cam = JACKAL_CAMERA
+    us, vs = 500.0 + 4.0 * np.arange(30), 400.0 + 4.0 * np.arange(20)
+    mv, mu = 3, 5
+    grid = PixelGrid(cam, us, vs, margin=(mv, mu))
+    us_full = 500.0 + 4.0 * np.arange(-mu, 30 + mu)
+    vs_full = 400.0 + 4.0 * np.arange(-mv, 20 + mv)
+    np.testing.assert_array_equal(grid.xy_full, PixelGrid(cam, us_full, vs_full).xy)
+    np.testing.assert_array_equal(grid.xy, PixelGrid(cam, us, vs).xy)
+    assert (grid.u0, grid.v0, grid.margin) == (us_full[0], vs_full[0], (mv, mu))
+    assert PixelGrid(cam, us, vs, margin=2).margin == (2, 2)
+    assert PixelGrid(cam, us, vs).margin == (0, 0)  # the default: no margin
+
+
+def test_a_grid_that_sees_no_ground_renders_the_background():
+    """Rows above the horizon see the background; a grid entirely above it is all
+    background."""
+    cam = JACKAL_CAMERA
+    grid = PixelGrid(cam, np.arange(0.0, 40.0), np.arange(0.0, 10.0))  # the top rows: walls
+    assert not grid.valid.any() and grid.band == slice(0, 0)
+    r = Renderer(np.full((50, 50), 200, np.uint8), -1.0, 1.0, 0.04, background=77)
+    assert (r.render(grid, 0.0, 0.0, 0.0) == 77).all()
+
+
+def test_colour_render_beyond_the_texture_is_the_background():
+    """Floor points off the texture (within max_range) and rays above the floor show the
+    background colour, in BGR, for colour textures too."""
+    cam = JACKAL_CAMERA
+    tex = np.full((20, 20, 3), (200, 150, 100), np.uint8)  # 0.1 m x 0.1 m at 5 mm/texel
+    r = Renderer(tex, 0.5, 0.05, 0.005, background=(10, 20, 30))
+    grid = PixelGrid.sensor(cam)
+    img = r.render(grid, 0.0, 0.0, 0.0)
+    X, Y = grid.xy[..., 0], grid.xy[..., 1]
+    on = (X > 0.51) & (X < 0.59) & (np.abs(Y) < 0.04)
+    off = grid.valid & ((X < 0.45) | (X > 0.65) | (np.abs(Y) > 0.1))
+    assert on.any() and off.any()
+    assert (img[on] == (200, 150, 100)).all() and (img[off] == (10, 20, 30)).all()
+    assert (img[~grid.valid] == (10, 20, 30)).all()
