@@ -86,6 +86,7 @@ class OnlineDDPGAgent(torch.nn.Module):
         super().__init__()
         check_algo_config(cfg)
         self.device = torch.device(device)
+        self._compiled_learn = None
         self.cfg = cfg
         self.agent = cfg.agent
         self.is_gvf = cfg.agent == "gvf_ddpg"
@@ -163,17 +164,34 @@ class OnlineDDPGAgent(torch.nn.Module):
     def update(self, replay: TransitionReplay, check=None) -> dict[str, Any]:
         """One update of every learner (see the module docstring); diagnostics as tensors.
 
-        ``check(name, loss)``: the run loop's NaN stop, called before each backward.
+        Draws the batches, then runs :meth:`learn` (compiled when :meth:`compile_learn` was
+        called). ``check(name, loss)``: the run loop's NaN stop, called before each backward
+        in eager mode and on the outputs of a compiled step.
         """
         cfg = self.cfg
-        record: dict[str, Any] = {}
         uniform = replay.sample(cfg.batch_size, "uniform")
+        gvf_batch = None
+        ddpg_uniform = uniform
         if self.is_gvf:
             gvf_batch = replay.sample(cfg.batch_size, "rho" if self.gvf.resampling else "uniform")
-            record.update(self.gvf.update(gvf_batch, uniform, check=check))
             if not cfg.share_uniform_batch:
-                uniform = replay.sample(cfg.batch_size, "uniform")
-        dout = self.ddpg_loss(self.ddpg_batch(uniform))
+                ddpg_uniform = replay.sample(cfg.batch_size, "uniform")
+        if self._compiled_learn is None:
+            return self.learn(gvf_batch, uniform, ddpg_uniform, check)
+        record = self._compiled_learn(gvf_batch, uniform, ddpg_uniform)
+        if check is not None:
+            for name in ("loss_gvf", "loss_behavior", "loss_actor", "loss_value"):
+                if name in record:
+                    check(name, record[name])
+        return record
+
+    def learn(self, gvf_batch, behavior_batch, ddpg_batch, check=None) -> dict[str, Any]:
+        """The updates of one step on drawn batches: GVF and discriminator (GVF-DDPG), then
+        actor and critic on psi computed after the GVF update, then the target networks."""
+        record: dict[str, Any] = {}
+        if self.is_gvf:
+            record.update(self.gvf.update(gvf_batch, behavior_batch, check=check))
+        dout = self.ddpg_loss(self.ddpg_batch(ddpg_batch))
         if check is not None:
             check("loss_actor", dout["loss_actor"])
             check("loss_value", dout["loss_value"])
@@ -186,6 +204,16 @@ class OnlineDDPGAgent(torch.nn.Module):
         record.update(loss_actor=dout["loss_actor"].detach(), loss_value=dout["loss_value"].detach(),
                       q_value=dout["pred_value"].detach(), target_value=dout["target_value"].detach())
         return record
+
+    def compile_learn(self, *, compile: bool = False, cudagraphs: bool = False) -> None:
+        """``torch.compile`` (and CUDA graphs) of :meth:`learn`; both False: eager."""
+        from ..training import compile_step
+        if not (compile or cudagraphs):
+            self._compiled_learn = None
+            return
+        self._compiled_learn = compile_step(lambda g, u, d: self.learn(g, u, d), compile=compile,
+                                            cudagraphs=cudagraphs, device=self.device,
+                                            where="OnlineDDPGAgent")
 
     def optim_state(self) -> dict:
         """State of every optimizer."""

@@ -65,6 +65,8 @@ class OnlineDDPGTrainer(RunLoop):
         device: ``auto | cpu | cuda | cuda:N``: the policy forward, the replay and the
             updates; the environments always step on the CPU (``BatchedGymEnv``) and the
             collector moves observations to the policy's device and stores there.
+        compile, cudagraphs: of the agent's update step (:meth:`OnlineDDPGAgent.learn`; the
+            batches are drawn outside it).
     """
 
     exp_name = "ddpg"
@@ -72,7 +74,8 @@ class OnlineDDPGTrainer(RunLoop):
     RESUMABLE_CHANGES = ("total_frames", "log_every", "checkpoint_every", "eval_every", "eval_max_steps",
                          "eval_roads", "torch_threads")
 
-    def __init__(self, algo, env_cfg, seed: int, out_dir: str | os.PathLike, device="cpu") -> None:
+    def __init__(self, algo, env_cfg, seed: int, out_dir: str | os.PathLike, device="cpu", *,
+                 compile: bool = False, cudagraphs: bool = False) -> None:
         check_algo_config(algo)
         self._init_loop(config=algo, out_dir=out_dir, total=algo.total_frames, log_every=algo.log_every,
                         checkpoint_every=algo.checkpoint_every, device=device)
@@ -82,6 +85,7 @@ class OnlineDDPGTrainer(RunLoop):
         seed_everything(self.seed)
         self.low_dim = algo.agent == "ddpg_lowdim"
         self.agent = OnlineDDPGAgent(algo, env_cfg.max_speed_kmh, device=self.device)
+        self.agent.compile_learn(compile=compile, cudagraphs=cudagraphs)
         self.env = make_online_env(env_cfg, cumulants=list(algo.cumulants), low_dim=self.low_dim, seed=self.seed,
                                    num_envs=algo.num_envs)
         self.replay = TransitionReplay(algo.capacity, importance=self.agent.importance(),
@@ -294,7 +298,9 @@ def train(cfg) -> dict:
         return json.loads(done.read_text())
     seed = int(OmegaConf.select(cfg, "seed", default=0))
     device = OmegaConf.select(cfg, "device", default="cpu")
-    trainer = OnlineDDPGTrainer(cfg.algo, cfg.env, seed, out, device=device)
+    trainer = OnlineDDPGTrainer(cfg.algo, cfg.env, seed, out, device=device,
+                                compile=bool(OmegaConf.select(cfg, "compile", default=False)),
+                                cudagraphs=bool(OmegaConf.select(cfg, "cudagraphs", default=False)))
     try:
         if bool(OmegaConf.select(cfg, "resume", default=True)):
             trainer.resume()
