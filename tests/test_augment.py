@@ -45,6 +45,9 @@ def test_shift_moves_a_known_pattern_by_the_known_amount():
     assert right[:5].tolist() == [0] * 5 and right[10].item() == 6 and right[-1].item() == W - 5
     left = shift_images(ramp, torch.tensor([0]), torch.tensor([-4]))[0, 0, 0]
     assert left[0].item() == 4 and left[-5:].tolist() == [W - 1] * 5
+    # a shift beyond the width leaves the replicated edge column everywhere
+    far = shift_images(ramp.expand(2, 1, H, W), torch.tensor([0, 0]), torch.tensor([W + 5, -W - 5]))
+    assert (far[0] == 0).all() and (far[1] == W - 1).all()
     # vertical: a row ramp shifted up by 2
     rows = torch.arange(H, dtype=torch.float32)[:, None].expand(1, 1, H, W).clone()
     up = shift_images(rows, torch.tensor([-2]), torch.tensor([0]))[0, 0, :, 7]

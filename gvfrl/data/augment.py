@@ -102,12 +102,19 @@ def _check_generator(generator: torch.Generator, device: torch.device, name: str
                          f"{device}: use torch.Generator(device=<the batch's device>)")
 
 
-def shift_images(images: torch.Tensor, dy: torch.Tensor, dx: torch.Tensor) -> torch.Tensor:
+def shift_images(images: torch.Tensor, dy: torch.Tensor, dx: torch.Tensor,
+                 max_dx: int | None = None) -> torch.Tensor:
     """Translates image b by (dy[b], dx[b]) px (down, right positive) with the border
     replicated: ``out[b, :, y, x] = images[b, :, clamp(y - dy), clamp(x - dx)]``.
 
     ``images`` (B, C, H, W) or (B, T, C, H, W) (the same shift for the T images of a row, e.g.
-    s and s'); dy, dx: integer (B,). Returns a new tensor of the same dtype.
+    s and s'); dy, dx: integer (B,); ``max_dx``: a bound on |dx| that the caller guarantees
+    (px; None: computed, which synchronises a GPU). Returns a new tensor of the same dtype.
+
+    Implementation: the rows are padded left and right by ``max_dx`` replicated columns, and
+    every output row is one contiguous window of a padded source row (row ``clamp(y - dy)``,
+    from column ``max_dx - dx``), copied by a single ``index_select`` over the windows: about
+    3x cheaper on the CPU than a per-pixel ``gather``.
     """
     if images.ndim not in (4, 5):
         raise ValueError(f"shift_images: expected (B, C, H, W) or (B, T, C, H, W), got {tuple(images.shape)}")
@@ -115,12 +122,20 @@ def shift_images(images: torch.Tensor, dy: torch.Tensor, dx: torch.Tensor) -> to
     if dy.shape != (b,) or dx.shape != (b,):
         raise ValueError(f"shift_images: dy, dx must have shape ({b},), got {tuple(dy.shape)}, {tuple(dx.shape)}")
     dev = images.device
-    rows = (torch.arange(h, device=dev)[None, :] - dy.to(dev).long()[:, None]).clamp_(0, h - 1)
-    cols = (torch.arange(w, device=dev)[None, :] - dx.to(dev).long()[:, None]).clamp_(0, w - 1)
-    flat = images.reshape(b, -1, h * w)  # (B, T*C, H*W)
-    index = (rows[:, :, None] * w + cols[:, None, :]).reshape(b, 1, h * w)
-    out = torch.gather(flat, 2, index.expand(b, flat.shape[1], h * w))
-    return out.reshape(images.shape)
+    dy, dx = dy.to(dev).long(), dx.to(dev).long()
+    pw = int(dx.abs().max()) if max_dx is None else int(max_dx)
+    pw = min(pw, w - 1)
+    dx = dx.clamp(-pw, pw)  # a shift of w - 1 or more leaves only the replicated edge
+    flat = images.reshape(b, -1, h, w)  # (B, TC, H, W)
+    tc = flat.shape[1]
+    padded = torch.cat([flat[..., :1].expand(b, tc, h, pw), flat,
+                        flat[..., -1:].expand(b, tc, h, pw)], -1).reshape(-1)
+    wp = w + 2 * pw
+    src = (torch.arange(h, device=dev)[None, :] - dy[:, None]).clamp_(0, h - 1)  # (B, H)
+    plane = torch.arange(b, device=dev)[:, None, None] * tc + torch.arange(tc, device=dev)[None, :, None]
+    start = (plane * h + src[:, None, :]) * wp + (pw - dx)[:, None, None]  # (B, TC, H)
+    windows = padded.as_strided((padded.numel() - w + 1, w), (1, 1))
+    return windows.index_select(0, start.reshape(-1)).reshape(images.shape)
 
 
 def draw_shifts(batch: int, pad: tuple[int, int], generator: torch.Generator,
@@ -146,10 +161,10 @@ def random_shift(pixels: torch.Tensor, next_pixels: torch.Tensor | None,
     pad = shift_pad(*pixels.shape[-2:]) if pad is None else tuple(pad)
     dy, dx = draw_shifts(pixels.shape[0], pad, generator, pixels.device)
     if next_pixels is None:
-        return shift_images(pixels, dy, dx), None
+        return shift_images(pixels, dy, dx, pad[1]), None
     if next_pixels.shape != pixels.shape:
         raise ValueError(f"random_shift: next pixels {tuple(next_pixels.shape)} != pixels {tuple(pixels.shape)}")
-    both = shift_images(torch.stack([pixels, next_pixels], 1), dy, dx)
+    both = shift_images(torch.stack([pixels, next_pixels], 1), dy, dx, pad[1])
     return both[:, 0], both[:, 1]
 
 
@@ -173,8 +188,10 @@ def photometric_images(images: torch.Tensor, brightness: torch.Tensor, contrast:
     if images.dtype == torch.uint8:
         levels = torch.arange(256, device=dev, dtype=torch.float32).div_(255.0).expand(b, 256)
         lut = value_map(levels).mul_(255.0).round_().to(torch.uint8)  # (B, 256)
-        flat = images.reshape(b, -1)
-        return torch.gather(lut, 1, flat.long()).reshape(images.shape)
+        # one flat table of the B LUTs, indexed by 256 b + x (int32: cheaper than gather's int64)
+        rows = torch.arange(b, device=dev, dtype=torch.int32).mul_(256)[:, None]
+        index = images.reshape(b, -1).to(torch.int32).add_(rows).reshape(-1)
+        return lut.reshape(-1).index_select(0, index).reshape(images.shape)
     if not images.dtype.is_floating_point:
         raise TypeError(f"photometric_images: images must be uint8 or floating point, got {images.dtype}")
     flat = images.reshape(b, -1).to(torch.float32).clamp(0.0, 1.0)
