@@ -151,6 +151,20 @@ def test_vectorised_rollout_is_the_serial_simulator():
     assert abs(want[0, 0]) > 0.05 and abs(want[1, 0]) > 0.05  # a turning, non-trivial case
 
 
+def test_window_search_is_the_roads_own():
+    """The rollouts' label tracker picks the waypoint Road.nearest_index picks (same window,
+    ties included), on a crossing road and when the window covers the whole road."""
+    from gvfrl.evaluation.gvf_truth import _WindowSearch
+    from gvfrl.sim.worlds import load_world
+    rng = np.random.default_rng(0)
+    for road, window in ((load_world("jackal", "figure8").road, 50), (straight_road(), 50),
+                         (Road(resample_closed(np.array([[0, 0], [1, 0], [1, 1.0]]), 0.05), H), 40)):
+        prev = rng.integers(0, len(road.points), 3000)
+        xy = road.points[prev] + rng.normal(0.0, 0.3, (3000, 2))
+        want = road.nearest_index(xy, prev, window)
+        assert np.array_equal(_WindowSearch(road, window)(xy[:, 0], xy[:, 1], prev), want)
+
+
 def test_tau_rollouts_spread_with_tau_std_and_clip_actions():
     """tau = LastActionGaussian(std): the rollouts differ (standard error > 0, shrinking as
     1 / sqrt(rollouts)), and two independent estimates agree within their errors."""
@@ -212,7 +226,7 @@ def test_app_end_to_end_tiny(tmp_path):
     _tiny_predictor(tmp_path / "predictor.pt")
     cfg = _compose([f"predictor={tmp_path / 'predictor.pt'}", "states.roads=[kidney,oval-D]",
                     "states.directions=[ccw]", "states.duration_s=5", "states.warmup_s=1",
-                    "n_rollouts=4", "truncation_tol=0.05"])
+                    "n_rollouts=4", "truncation_tol=0.05", "progress=false"])
     out = tmp_path / "out"
     result = evaluate_predictions(cfg, out)
     for name in ("states.csv", "metrics.csv", "metrics.json", "scatter.png",

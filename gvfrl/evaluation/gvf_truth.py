@@ -18,7 +18,9 @@ waypoint, last action) and applies tau, :class:`gvfrl.gvf.policies.LastActionGau
 command, and the clipped action becomes the next last action (as ``JackalLaneEnv.step``).
 Many rollouts run at once, vectorised over numpy arrays: :func:`jackal_step` is
 :meth:`gvfrl.sim.vehicles.Jackal.step` over arrays (the same arithmetic, tested against it),
-and the labels come from :meth:`gvfrl.sim.road.Road.query` with the simulator's window search.
+and the labels come from the label tracker's window search (the candidates of
+:meth:`gvfrl.sim.road.Road.nearest_index`, read as contiguous windows) and
+:meth:`gvfrl.sim.road.Road.query`'s projection.
 No image is rendered: the cumulants depend only on the pose.
 
 Randomness: each rollout has its own actuation noise and action draws from ``rng``; the
@@ -40,7 +42,7 @@ from typing import Sequence
 import numpy as np
 
 from ..gvf.policies import LastActionGaussian
-from ..sim.road import Road
+from ..sim.road import Road, wrap_pad
 from ..sim.vehicles import JackalParams
 
 __all__ = ["SimState", "GVFTruth", "jackal_step", "horizon_for", "truncation_bound",
@@ -144,6 +146,31 @@ def jackal_step(x, y, yaw, v, omega, steer, target_speed, params: JackalParams, 
     return x, y, yaw, v, omega
 
 
+class _WindowSearch:
+    """:meth:`Road.nearest_index` with ``prev_index`` and ``window`` (the simulator's label
+    tracker), over many positions: the same candidates in the same order (so the same argmin,
+    ties included), read as contiguous windows of the wrap-padded x and y coordinates instead
+    of a fancy-indexed (N, 2w+1, 2) gather (7x faster for 6,000 rollouts)."""
+
+    def __init__(self, road: Road, window: int):
+        self.road, self.window, self.n = road, int(window), len(road.points)
+        self.exhaustive = 2 * self.window + 1 >= self.n
+        if not self.exhaustive:
+            view = np.lib.stride_tricks.sliding_window_view
+            self.wx = view(wrap_pad(road.points[:, 0], self.window), 2 * self.window + 1)
+            self.wy = view(wrap_pad(road.points[:, 1], self.window), 2 * self.window + 1)
+
+    def __call__(self, x: np.ndarray, y: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        if self.exhaustive:
+            return self.road.nearest_index(np.stack([x, y], 1), prev, self.window)
+        dx = self.wx[prev] - x[:, None]
+        dy = self.wy[prev] - y[:, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return (prev - self.window + dx.argmin(1)) % self.n
+
+
 def _tau_std(tau) -> np.ndarray:
     if isinstance(tau, LastActionGaussian):
         return tau.std.double().numpy()
@@ -168,6 +195,7 @@ def _rollout_chunk(road, params, yaw_slip, window, starts, gammas, std, n_rollou
     alive = np.ones(n)
     acc = np.zeros((n, 2, len(g)))
     draw_actions = bool((std > 0).any())
+    search = _WindowSearch(road, window)
     for _ in range(horizon):
         noise = rng.standard_normal((n, 2)) if actuation_noise else None
         a = last + std * rng.standard_normal((n, 2)) if draw_actions else last
@@ -175,8 +203,8 @@ def _rollout_chunk(road, params, yaw_slip, window, starts, gammas, std, n_rollou
         a = np.clip(a, low, high).astype(np.float32).astype(np.float64)
         x, y, yaw, v, w = jackal_step(x, y, yaw, v, w, a[:, 0], a[:, 1], params, yaw_slip, noise)
         last = a
-        q = road.query(np.stack([x, y], 1), yaw, prev_index=index, window=window)
-        index = q.index
+        index = search(x, y, index)
+        q = road.query(np.stack([x, y], 1), yaw, prev_index=index, window=0)  # projection
         c = np.stack([q.alpha, q.beta], 1)  # c(t+i+1)
         acc += (alive[:, None] * c)[:, :, None] * weight[None, None, :]
         if terminate:

@@ -76,6 +76,7 @@ class EvaluatePredictionsConfig:
         seed: base seed (laps and rollouts derive theirs from it and the lap's name).
         out_dir: output folder; None = Hydra's run folder.
         plots: write the PNGs.
+        progress: show a tqdm bar over the laps.
         device: torch device of the predictor.
         max_batch: rollouts simulated at once.
     """
@@ -92,6 +93,7 @@ class EvaluatePredictionsConfig:
     seed: int = 0
     out_dir: Optional[str] = None
     plots: bool = True
+    progress: bool = True
     device: str = "cpu"
     max_batch: int = 20_000
 

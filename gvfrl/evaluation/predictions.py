@@ -216,10 +216,31 @@ def _write_metrics(path: Path, scopes: dict) -> None:
                 w.writerow([scope, name] + ["" if m[c] is None else m[c] for c in cols[2:]])
 
 
+def _evaluate_lap(cfg, predictor: LoadedPredictor, tau, road: str, direction: str):
+    """One lap: (LapStates, road group, GVFTruth, predicted phi (S, n_phi))."""
+    from ..config import make_env_from_config
+    env = make_env_from_config(cfg.env, road=road, direction=direction,
+                               time_limit=cfg.states.duration_s + 10.0, random_start=False)
+    seed = run_seed(cfg.seed, f"{road}_{direction}")
+    lap = sample_lap(env, cfg.states.behavior, seed=seed, duration_s=cfg.states.duration_s,
+                     warmup_s=cfg.states.warmup_s, every_s=cfg.states.every_s)
+    if not lap.states:
+        raise ValueError(f"lap {road}_{direction}: no state kept (the vehicle left the lane "
+                         "during the warmup)")
+    truth = monte_carlo_gvf_in_sim(
+        env.sim, lap.states, action_low=env.action_low, action_high=env.action_high,
+        gammas=predictor.gammas, tau=tau, n_rollouts=cfg.n_rollouts,
+        rng=np.random.default_rng([seed, 2]), horizon=cfg.horizon, tol=cfg.truncation_tol,
+        scale_cumulant=cfg.scale_cumulant, terminate_off_lane=cfg.terminate_off_lane,
+        max_batch=cfg.max_batch)
+    group = road_group(env)
+    env.close()
+    return lap, group, truth, predict(predictor, lap.obs)
+
+
 def evaluate_predictions(cfg, out_dir) -> dict:
     """Run the whole check of ``cfg`` (an :class:`EvaluatePredictionsConfig`); write the
     outputs to ``out_dir`` and return the metrics dict (also ``metrics.json``)."""
-    from ..config import make_env_from_config
     from ..gvf.policies import LastActionGaussian
     from ..sim.worlds import list_roads
     from .prediction_plots import lap_figure, scatter_figure
@@ -239,27 +260,11 @@ def evaluate_predictions(cfg, out_dir) -> dict:
     predictor = load_predictor(cfg.predictor, cfg.device)
     names = predictor.names()
     t0 = time.perf_counter()
-    laps = []
-    horizon = tail = None
-    for road in cfg.states.roads:
-        for direction in cfg.states.directions:
-            env = make_env_from_config(cfg.env, road=road, direction=direction,
-                                       time_limit=cfg.states.duration_s + 10.0, random_start=False)
-            seed = run_seed(cfg.seed, f"{road}_{direction}")
-            lap = sample_lap(env, cfg.states.behavior, seed=seed, duration_s=cfg.states.duration_s,
-                             warmup_s=cfg.states.warmup_s, every_s=cfg.states.every_s)
-            if not lap.states:
-                raise ValueError(f"lap {road}_{direction}: no state kept (the vehicle left the "
-                                 "lane during the warmup)")
-            truth = monte_carlo_gvf_in_sim(
-                env.sim, lap.states, action_low=env.action_low, action_high=env.action_high,
-                gammas=predictor.gammas, tau=tau, n_rollouts=cfg.n_rollouts,
-                rng=np.random.default_rng([seed, 2]), horizon=cfg.horizon,
-                tol=cfg.truncation_tol, scale_cumulant=cfg.scale_cumulant,
-                terminate_off_lane=cfg.terminate_off_lane, max_batch=cfg.max_batch)
-            horizon, tail = truth.horizon, truth.tail
-            laps.append((lap, road_group(env), truth, predict(predictor, lap.obs)))
-            env.close()
+    from tqdm.auto import tqdm
+    grid = [(r, d) for r in cfg.states.roads for d in cfg.states.directions]
+    laps = [_evaluate_lap(cfg, predictor, tau, road, direction)
+            for road, direction in tqdm(grid, desc="laps", disable=not cfg.progress)]
+    horizon, tail = laps[0][2].horizon, laps[0][2].tail
     scopes: dict = {}
     for key in ["all", "train", "test", "test-D", *[lap.name for lap, *_ in laps],
                 *dict.fromkeys(lap.road for lap, *_ in laps)]:
