@@ -25,6 +25,7 @@ terminate_off_lane: false     # the offline learner never sees a termination
 seed: 0
 out_dir: null
 plots: true
+plot_laps: null              # [<road>_<dir>, ...]; null = the first lap of each group
 progress: true
 device: cpu
 max_batch: 20000

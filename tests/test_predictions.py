@@ -245,6 +245,15 @@ def test_app_end_to_end_tiny(tmp_path):
     assert saved["scopes"]["test-D"]["beta@0.9"]["n"] == 5
 
 
+def test_default_lap_plots_are_the_first_lap_of_each_group():
+    from types import SimpleNamespace
+    from gvfrl.evaluation.predictions import _laps_to_plot
+    laps = [(SimpleNamespace(name=n), g) for n, g in (("circle_ccw", "train"), ("circle_cw", "train"),
+                                                       ("oval_ccw", "test"), ("oval-D_cw", "test-D"))]
+    assert [x[0].name for x in _laps_to_plot(laps, None)] == ["circle_ccw", "oval_ccw", "oval-D_cw"]
+    assert [x[0].name for x in _laps_to_plot(laps, ["circle_cw"])] == ["circle_cw"]
+
+
 def test_config_is_validated():
     with pytest.raises(Exception, match="n_rolouts"):
         _compose(["predictor=x.pt", "n_rolouts=3"])
@@ -254,9 +263,12 @@ def test_config_is_validated():
     assert cfg.tau_std == [0.1, 0.1] and cfg.n_rollouts == 100 and len(cfg.states.roads) == 12
 
 
-def test_unknown_road_is_refused(tmp_path):
+def test_unknown_road_or_lap_is_refused(tmp_path):
     from gvfrl.evaluation.predictions import evaluate_predictions
     _tiny_predictor(tmp_path / "predictor.pt")
     cfg = _compose([f"predictor={tmp_path / 'predictor.pt'}", "states.roads=[moon]"])
     with pytest.raises(ValueError, match="states.roads: unknown Jackal road"):
+        evaluate_predictions(cfg, tmp_path / "out")
+    cfg = _compose([f"predictor={tmp_path / 'predictor.pt'}", "plot_laps=[oval_up]"])
+    with pytest.raises(ValueError, match=r"plot_laps: \['oval_up'\] not among the laps"):
         evaluate_predictions(cfg, tmp_path / "out")

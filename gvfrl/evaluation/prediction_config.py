@@ -76,6 +76,8 @@ class EvaluatePredictionsConfig:
         seed: base seed (laps and rollouts derive theirs from it and the lap's name).
         out_dir: output folder; None = Hydra's run folder.
         plots: write the PNGs.
+        plot_laps: laps drawn along the lap (``<road>_<direction>``); None = the first lap
+            of each road group (train, test, test-D). ``scatter.png`` has every state.
         progress: show a tqdm bar over the laps.
         device: torch device of the predictor.
         max_batch: rollouts simulated at once.
@@ -93,6 +95,7 @@ class EvaluatePredictionsConfig:
     seed: int = 0
     out_dir: Optional[str] = None
     plots: bool = True
+    plot_laps: Optional[list] = None
     progress: bool = True
     device: str = "cpu"
     max_batch: int = 20_000

@@ -13,7 +13,8 @@ each road and over the groups ``train`` (training roads), ``test`` (intact test 
 Outputs (:func:`evaluate_predictions`): ``states.csv`` (one row per state: lap, t, s, pose,
 speed, last action, and per prediction true, its Monte Carlo standard error and predicted),
 ``metrics.csv`` and ``metrics.json`` (per scope and prediction), and with plots
-``lap_<road>_<direction>.png`` and ``scatter.png`` (:mod:`.prediction_plots`).
+``lap_<road>_<direction>.png`` (the laps of ``plot_laps``; by default the first lap of each
+road group) and ``scatter.png`` (:mod:`.prediction_plots`).
 """
 
 from __future__ import annotations
@@ -238,9 +239,21 @@ def _evaluate_lap(cfg, predictor: LoadedPredictor, tau, road: str, direction: st
     return lap, group, truth, predict(predictor, lap.obs)
 
 
+def _laps_to_plot(laps, names):
+    """The laps named in ``names``; None: the first lap of each road group."""
+    if names is not None:
+        return [x for x in laps if x[0].name in names]
+    first: dict = {}
+    for x in laps:
+        first.setdefault(x[1], x)
+    return list(first.values())
+
+
 def evaluate_predictions(cfg, out_dir) -> dict:
     """Run the whole check of ``cfg`` (an :class:`EvaluatePredictionsConfig`); write the
     outputs to ``out_dir`` and return the metrics dict (also ``metrics.json``)."""
+    from tqdm.auto import tqdm
+
     from ..gvf.policies import LastActionGaussian
     from ..sim.worlds import list_roads
     from .prediction_plots import lap_figure, scatter_figure
@@ -256,12 +269,16 @@ def evaluate_predictions(cfg, out_dir) -> dict:
         raise ValueError(f"states.directions: {bad} not 'ccw' or 'cw'")
     if cfg.n_rollouts < 2:
         raise ValueError(f"n_rollouts: need >= 2 (for the Monte Carlo standard error), got {cfg.n_rollouts}")
+    grid = [(r, d) for r in cfg.states.roads for d in cfg.states.directions]
+    lap_names = [f"{r}_{d}" for r, d in grid]
+    if cfg.plot_laps is not None:
+        bad = [n for n in cfg.plot_laps if n not in lap_names]
+        if bad:
+            raise ValueError(f"plot_laps: {bad} not among the laps {lap_names}")
     tau = LastActionGaussian(list(cfg.tau_std))
     predictor = load_predictor(cfg.predictor, cfg.device)
     names = predictor.names()
     t0 = time.perf_counter()
-    from tqdm.auto import tqdm
-    grid = [(r, d) for r in cfg.states.roads for d in cfg.states.directions]
     laps = [_evaluate_lap(cfg, predictor, tau, road, direction)
             for road, direction in tqdm(grid, desc="laps", disable=not cfg.progress)]
     horizon, tail = laps[0][2].horizon, laps[0][2].tail
@@ -285,7 +302,7 @@ def evaluate_predictions(cfg, out_dir) -> dict:
               "seconds": time.perf_counter() - t0, "scopes": scopes}
     (out / "metrics.json").write_text(json.dumps(result, indent=2))
     if cfg.plots:
-        for lap, group, truth, pred in laps:
+        for lap, group, truth, pred in _laps_to_plot(laps, cfg.plot_laps):
             lap_figure(lap, truth, pred, names, out / f"lap_{lap.name}.png", group=group)
         scatter_figure([(g, tr.mean, p) for _, g, tr, p in laps], names, out / "scatter.png")
     return result
