@@ -4,7 +4,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from gvfrl.data.augment import (PhotometricRanges, augment_batch, draw_shifts,
+from gvfrl.data.augment import (PhotometricRanges, apply_luts, augment_batch, draw_shifts,
                                 photometric_images, random_photometric, random_shift,
                                 shift_images, shift_pad, split_augmentations)
 
@@ -112,6 +112,17 @@ def test_photometric_formula_and_identity():
     got = photometric_images(td["pixels"], b, c, gm)
     assert torch.equal(got, (want * 255).round().to(torch.uint8))
     assert torch.allclose(photometric_images(u, b, c, gm), want)
+
+
+def test_lookup_table_paths_agree():
+    """cv2.LUT per row (the CPU path) and the flat-table index_select (other devices) are the
+    same map: out[b, i] = lut[b, x[b, i]]."""
+    g = gen(4)
+    x = torch.randint(0, 256, (6, 500), dtype=torch.uint8, generator=g)
+    lut = torch.randint(0, 256, (6, 256), dtype=torch.uint8, generator=g)
+    want = torch.stack([lut[b][x[b].long()] for b in range(6)])
+    assert torch.equal(apply_luts(x, lut, use_cv2=True), want)
+    assert torch.equal(apply_luts(x, lut, use_cv2=False), want)
 
 
 def test_photometric_s_and_next_share_the_draw():

@@ -24,7 +24,7 @@ brightness gain B, applied to ``u = x / max`` (max = 255 for uint8, 1 for float)
 log-uniform and B uniform in the ranges of :class:`PhotometricRanges`. For fixed draws the
 map is a non-decreasing function of the pixel value (each step is; with C, B, Gamma > 0) and
 keeps the value range. On uint8 it is one 256-entry lookup table per image (exact rounding of
-the formula). The contrast centre is the fixed mid-gray, not the image mean, so one draw is
+the formula; applied by :func:`apply_luts`). The contrast centre is the fixed mid-gray, not the image mean, so one draw is
 the same value map for every image it is applied to.
 
 **s and s' (the same draw or not).** Both augmentations apply one draw per transition to s
@@ -51,7 +51,7 @@ from tensordict import TensorDictBase
 
 __all__ = ["AUGMENTATIONS", "BATCH_AUGMENTATIONS", "PhotometricRanges", "shift_pad",
            "shift_images", "draw_shifts", "random_shift", "photometric_images",
-           "draw_photometric", "random_photometric", "augment_batch", "split_augmentations"]
+           "apply_luts", "draw_photometric", "random_photometric", "augment_batch", "split_augmentations"]
 
 #: every augmentation name a config may list (``algo.gvf.augment``).
 AUGMENTATIONS = ("flip", "shift", "photometric")
@@ -188,14 +188,33 @@ def photometric_images(images: torch.Tensor, brightness: torch.Tensor, contrast:
     if images.dtype == torch.uint8:
         levels = torch.arange(256, device=dev, dtype=torch.float32).div_(255.0).expand(b, 256)
         lut = value_map(levels).mul_(255.0).round_().to(torch.uint8)  # (B, 256)
-        # one flat table of the B LUTs, indexed by 256 b + x (int32: cheaper than gather's int64)
-        rows = torch.arange(b, device=dev, dtype=torch.int32).mul_(256)[:, None]
-        index = images.reshape(b, -1).to(torch.int32).add_(rows).reshape(-1)
-        return lut.reshape(-1).index_select(0, index).reshape(images.shape)
+        return apply_luts(images.reshape(b, -1), lut).reshape(images.shape)
     if not images.dtype.is_floating_point:
         raise TypeError(f"photometric_images: images must be uint8 or floating point, got {images.dtype}")
     flat = images.reshape(b, -1).to(torch.float32).clamp(0.0, 1.0)
     return value_map(flat).to(images.dtype).reshape(images.shape)
+
+
+def apply_luts(flat: torch.Tensor, lut: torch.Tensor, use_cv2: bool | None = None) -> torch.Tensor:
+    """``out[b, i] = lut[b, flat[b, i]]`` for uint8 ``flat`` (B, N) and ``lut`` (B, 256).
+
+    On the CPU one ``cv2.LUT`` per row (2-3x cheaper than torch's per-element indexing);
+    elsewhere (``use_cv2=False`` forces it) one ``index_select`` of a flat table of the B
+    tables at ``256 b + x`` (int32 indices, cheaper than ``gather``'s int64). Same result.
+    """
+    if use_cv2 is None:
+        use_cv2 = flat.device.type == "cpu"
+    if use_cv2:
+        import cv2
+        src, table = flat.contiguous().numpy(), lut.contiguous().numpy()
+        out = torch.empty_like(flat)
+        dst = out.numpy()
+        for b in range(src.shape[0]):
+            cv2.LUT(src[b], table[b], dst=dst[b])
+        return out
+    rows = torch.arange(flat.shape[0], device=flat.device, dtype=torch.int32).mul_(256)[:, None]
+    index = flat.to(torch.int32).add_(rows).reshape(-1)
+    return lut.reshape(-1).index_select(0, index).reshape(flat.shape)
 
 
 def draw_photometric(batch: int, ranges: PhotometricRanges, generator: torch.Generator,
