@@ -260,6 +260,7 @@ def evaluate_predictions(cfg, out_dir) -> dict:
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").unlink(missing_ok=True)  # a rerun is complete only when rewritten
     known = list_roads("jackal")
     bad = [r for r in cfg.states.roads if r not in known]
     if bad:
@@ -300,10 +301,13 @@ def evaluate_predictions(cfg, out_dir) -> dict:
               "terminate_off_lane": bool(cfg.terminate_off_lane),
               "n_states": int(sum(len(x[0].states) for x in laps)),
               "seconds": time.perf_counter() - t0, "scopes": scopes}
-    (out / "metrics.json").write_text(json.dumps(result, indent=2))
     if cfg.plots:
         for lap, group, truth, pred in _laps_to_plot(laps, cfg.plot_laps):
             lap_figure(lap, truth, pred, names, out / f"lap_{lap.name}.png", group=group)
         scatter_figure([(g, tr.mean, p) for _, g, tr, p in laps], names, out / "scatter.png")
+    # written last, through a temporary file: its presence marks a complete run
+    tmp = out / "metrics.json.tmp"
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(out / "metrics.json")
     return result
 
