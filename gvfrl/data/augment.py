@@ -24,8 +24,8 @@ brightness gain B, applied to ``u = x / max`` (max = 255 for uint8, 1 for float)
 log-uniform and B uniform in the ranges of :class:`PhotometricRanges`. For fixed draws the
 map is a non-decreasing function of the pixel value (each step is; with C, B, Gamma > 0) and
 keeps the value range. On uint8 it is one 256-entry lookup table per image (exact rounding of
-the formula; applied by :func:`apply_luts`). The contrast centre is the fixed mid-gray, not the image mean, so one draw is
-the same value map for every image it is applied to.
+the formula; applied by :func:`apply_luts`). The contrast centre is the fixed mid-gray, not
+the image mean, so one draw is the same value map for every image it is applied to.
 
 **s and s' (the same draw or not).** Both augmentations apply one draw per transition to s
 and to s'. Shift: the GVF target ``sc c' + gamma phi(s')`` bootstraps from s'; with one shift
@@ -50,8 +50,8 @@ import torch
 from tensordict import TensorDictBase
 
 __all__ = ["AUGMENTATIONS", "BATCH_AUGMENTATIONS", "PhotometricRanges", "shift_pad",
-           "shift_images", "draw_shifts", "random_shift", "photometric_images",
-           "apply_luts", "draw_photometric", "random_photometric", "augment_batch", "split_augmentations"]
+           "shift_images", "draw_shifts", "random_shift", "photometric_images", "apply_luts",
+           "draw_photometric", "random_photometric", "augment_batch", "split_augmentations"]
 
 #: every augmentation name a config may list (``algo.gvf.augment``).
 AUGMENTATIONS = ("flip", "shift", "photometric")
