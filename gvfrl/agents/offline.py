@@ -52,7 +52,9 @@ class BCQTrainConfig:
     action_flexibility: perturbation range as a fraction of the action half range [ref 0.05,
     the reference's "phi"; d3rlpy's name]; target_update_rate: soft-update rate of the target
     networks [ref 0.005, the reference's "tau"]; action_low/high [paper: steer +-pi/2 rad,
-    speed 0.1..0.6 m/s]; flip [paper]; light: E2E light extractor [choice]; normalize_actions:
+    speed 0.1..0.6 m/s]; flip [paper]; augment: E2E-BCQ's image augmentations beyond the
+    flip (``shift``, ``photometric``: :mod:`gvfrl.data.augment`, one draw shared by s and s')
+    [choice: none]; light: E2E light extractor [choice]; normalize_actions:
     the VAE sees actions mapped to [-1, 1] (d3rlpy's convention) [choice: False, so that the
     paper's kl_weight 0.5 keeps its effect on the Jackal's raw units]; precision: "fp32"
     | "bf16" autocast of BCQLoss's no-grad target passes [speed]; log_every, checkpoint_every
@@ -75,6 +77,7 @@ class BCQTrainConfig:
     flip: bool = True
     light: bool = False
     normalize_actions: bool = False
+    augment: list = field(default_factory=list)
     precision: str = "fp32"
     log_every: int = 100
     checkpoint_every: int = 10_000
@@ -91,6 +94,9 @@ class BCQTrainConfig:
         if not self.action_flexibility >= 0:
             raise ValueError(f"BCQTrainConfig.action_flexibility must be >= 0, got {self.action_flexibility}")
         precision_dtype(self.precision, "BCQTrainConfig.precision")
+        from ..data.augment import split_augmentations
+        if split_augmentations(self.augment, "BCQTrainConfig.augment")[0]:
+            raise ValueError("BCQTrainConfig.augment: the flip is BCQTrainConfig.flip; list only shift / photometric")
 
     #: config keys of earlier versions and their names now.
     RENAMED = {"phi": "action_flexibility", "tau": "target_update_rate"}
@@ -237,6 +243,11 @@ class BCQTrainer(RunLoop):
         self.loss.make_value_estimator(gamma=config.gamma)
         self.updater = FusedSoftUpdate(self.loss, tau=config.target_update_rate)
         self.optim = make_adam(self.loss.parameters(), config.lr, fused=True, capturable=cudagraphs)
+        self.augmentations = tuple(config.augment)
+        if self.augmentations and feature_extractor is None:
+            raise ValueError(f"BCQTrainConfig.augment={list(config.augment)}: augmentations act on images, "
+                             "E2E-BCQ's state; GVF-BCQ learns on psi (augment the GVF stage: algo.gvf.augment)")
+        self.augment_generator = torch.Generator(device=self.device).manual_seed(config.seed + 7919)
         self.compiled = bool(compile or cudagraphs)
         if self.compiled:  # build the loss's cached target/detached copies eagerly, outside the graph
             for name in ("_cached_target_actor", "_cached_target_qvalue", "_cached_detached_qvalue"):
@@ -268,6 +279,9 @@ class BCQTrainer(RunLoop):
         batch = self.sampler.sample(self.config.batch_size)
         if self.device.type != "cpu":
             batch = batch.to(self.device, non_blocking=True)
+        if self.augmentations:
+            from ..data.augment import augment_batch
+            batch = augment_batch(batch, self.augmentations, self.augment_generator)
         metrics = self._learn(batch)
         if self.compiled:
             for k in self.LOSSES:
@@ -281,12 +295,14 @@ class BCQTrainer(RunLoop):
 
     def learner_state(self) -> dict:
         return {"loss": self.loss.state_dict(), "optim": self.optim.state_dict(),
-                "sampler_rng": self.sampler.generator.get_state()}
+                "sampler_rng": self.sampler.generator.get_state(), "augment_rng": self.augment_generator.get_state()}
 
     def load_learner_state(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
         self.sampler.generator.set_state(state["sampler_rng"])
+        if "augment_rng" in state:
+            self.augment_generator.set_state(state["augment_rng"])
 
     def policy(self, num_samples: int | None = None) -> BCQPolicy:
         """The deployable BCQ policy (reads ``psi`` or, for E2E, the raw observation)."""

@@ -59,6 +59,12 @@ class GVFTrainConfig(GVFLearnerConfig):
         push_chunk: transitions per push (rho computed per chunk) [choice].
         cycle_data: start a new pass over the data when exhausted [choice].
         refresh_every: recompute all stored rho every this many updates, 0 = never [paper: 0].
+        augment: image augmentations of the sampled batches beyond the flip, of
+            ``shift`` (DrQ's random shift) and ``photometric`` (gamma/contrast/brightness), one
+            draw per transition shared by s and s' (:mod:`gvfrl.data.augment`); ``flip`` may be
+            listed too and means ``flip: true`` [choice: none, the paper's flip only]. Applied
+            to the GVF batch and to the discriminator's batch, so that both networks see the
+            same image distribution.
         image_hw: image size (H, W) [Jackal 60x120]; the train app reads it from the dataset.
         seed: global seed.
         log_every: CSV logging period in updates.
@@ -75,6 +81,7 @@ class GVFTrainConfig(GVFLearnerConfig):
     push_chunk: int = 128
     cycle_data: bool = True
     refresh_every: int = 0
+    augment: Sequence[str] = ()
     image_hw: Sequence[int] = (60, 120)
     seed: int = 0
     log_every: int = 100
@@ -100,6 +107,11 @@ class GVFTrainConfig(GVFLearnerConfig):
             if not ok:
                 raise ValueError(f"GVFTrainConfig.{name} has an invalid value: {getattr(self, name)!r}")
         precision_dtype(self.precision, "GVFTrainConfig.precision")
+        from ..data.augment import split_augmentations
+        wants_flip, _ = split_augmentations(self.augment, "GVFTrainConfig.augment")
+        if wants_flip and not self.flip:
+            raise ValueError("GVFTrainConfig.augment lists 'flip' but flip is false: the flip is one setting "
+                             "(augment=[flip, ...] means flip=true)")
         if self.correction not in ("resampling", "weighting", "none"):
             raise ValueError(f"GVFTrainConfig.correction must be resampling/weighting/none, got {self.correction!r}")
 
@@ -161,6 +173,9 @@ class GVFTrainer(RunLoop):
                                    compile=compile, cudagraphs=cudagraphs, device=self.device, where="GVFTrainer")
         self.pushed = 0
         self.history: list[dict] = []
+        from ..data.augment import split_augmentations
+        self.augmentations = split_augmentations(config.augment, "GVFTrainConfig.augment")[1]
+        self.augment_generator = torch.Generator(device=self.device).manual_seed(config.seed + 7919)
 
     # ----------------------------------------------------------- factories
     @classmethod
@@ -257,6 +272,10 @@ class GVFTrainer(RunLoop):
         mode = "rho" if self.learner.resampling else "uniform"
         gvf_batch = self._to_device(self.replay.sample(cfg.batch_size, mode))
         behavior_batch = self._to_device(self.replay.sample(cfg.batch_size, "uniform", with_next=False))
+        if self.augmentations:
+            from ..data.augment import augment_batch
+            gvf_batch = augment_batch(gvf_batch, self.augmentations, self.augment_generator)
+            behavior_batch = augment_batch(behavior_batch, self.augmentations, self.augment_generator)
         metrics = self._learn(gvf_batch, behavior_batch)
         if self.compiled:  # no check inside the graph: checked after (deferred on accelerators)
             self.check_finite("loss_gvf", metrics["loss_gvf"])
@@ -291,6 +310,7 @@ class GVFTrainer(RunLoop):
             **self.learner.optim_state(),
             "replay": self.replay.state_dict(),
             "feeder": self.feeder.state_dict(),
+            "augment_rng": self.augment_generator.get_state(),
         }
 
     def load_learner_state(self, state: dict) -> None:
@@ -300,3 +320,5 @@ class GVFTrainer(RunLoop):
         self.learner.load_optim_state(state)
         self.replay.load_state_dict(state["replay"])
         self.feeder.load_state_dict(state["feeder"])
+        if "augment_rng" in state:
+            self.augment_generator.set_state(state["augment_rng"])
