@@ -116,17 +116,18 @@ def truncation_bound(gammas: Sequence[float], horizon: int, scale_cumulant: bool
 
 
 def jackal_step(x, y, yaw, v, omega, steer, target_speed, params: JackalParams, yaw_slip: float,
-                noise: np.ndarray | None):
+                noise: np.ndarray | None, yaw_slip_per_speed: float = 0.0, max_slip: float = 0.9):
     """:meth:`gvfrl.sim.vehicles.Jackal.step` over arrays of vehicles (one control period).
 
     Args: state arrays (N,) x, y (m), yaw (rad), v (m/s), omega (rad/s); actions steer (rad)
     and target_speed (m/s), (N,); noise: (N, 2) standard normal draws scaled here by
-    ``speed_noise`` and ``yaw_noise`` (the scalar model's two ``rng.normal`` draws), or None.
+    ``speed_noise`` and ``yaw_noise`` (the scalar model's two ``rng.normal`` draws), or None;
+    yaw_slip, yaw_slip_per_speed, max_slip: the floor's slip, growing with the speed per
+    physics substep as in the scalar model (``Jackal.slip``).
     Returns the new (x, y, yaw, v, omega).
     """
     p = params
-    w_cmd = np.clip(p.yaw_rate_per_steer * steer, -p.max_yaw_rate, p.max_yaw_rate)
-    w_cmd = w_cmd * (1.0 - yaw_slip)
+    w_nom = np.clip(p.yaw_rate_per_steer * steer, -p.max_yaw_rate, p.max_yaw_rate)
     v_cmd = np.clip(target_speed, 0.0, p.max_speed) * np.maximum(np.cos(steer), 0.0)
     if noise is None:
         nv = nw = 0.0
@@ -137,6 +138,10 @@ def jackal_step(x, y, yaw, v, omega, steer, target_speed, params: JackalParams, 
     kw = dt / (p.yaw_tau + dt)
     for _ in range(int(round(p.physics_hz / p.control_hz))):
         v = v + kv * (v_cmd - v)
+        if yaw_slip_per_speed:
+            w_cmd = w_nom * (1.0 - np.minimum(max_slip, yaw_slip + yaw_slip_per_speed * v))
+        else:
+            w_cmd = w_nom * (1.0 - yaw_slip)
         omega = omega + kw * (w_cmd - omega)
         va, wa = np.maximum(v + nv, 0.0), omega + nw
         x = x + va * np.cos(yaw) * dt
@@ -181,7 +186,7 @@ def _tau_std(tau) -> np.ndarray:
     return std
 
 
-def _rollout_chunk(road, params, yaw_slip, window, starts, gammas, std, n_rollouts, low, high,
+def _rollout_chunk(road, params, slip, window, starts, gammas, std, n_rollouts, low, high,
                    rng, horizon, scale, terminate, actuation_noise):
     """Sums of one group of states: returns (S, R, n_c, n_g)."""
     rep = n_rollouts
@@ -201,7 +206,8 @@ def _rollout_chunk(road, params, yaw_slip, window, starts, gammas, std, n_rollou
         a = last + std * rng.standard_normal((n, 2)) if draw_actions else last
         # the env's command: clipped to the action box, in float32 (JackalLaneEnv.step)
         a = np.clip(a, low, high).astype(np.float32).astype(np.float64)
-        x, y, yaw, v, w = jackal_step(x, y, yaw, v, w, a[:, 0], a[:, 1], params, yaw_slip, noise)
+        x, y, yaw, v, w = jackal_step(x, y, yaw, v, w, a[:, 0], a[:, 1], params, slip[0], noise,
+                                      yaw_slip_per_speed=slip[1], max_slip=slip[2])
         last = a
         index = search(x, y, index)
         q = road.query(np.stack([x, y], 1), yaw, prev_index=index, window=0)  # projection
@@ -216,7 +222,8 @@ def _rollout_chunk(road, params, yaw_slip, window, starts, gammas, std, n_rollou
 def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[float], tau,
                     n_rollouts: int, action_low: Sequence[float], action_high: Sequence[float],
                     rng: np.random.Generator, params: JackalParams = JackalParams(),
-                    yaw_slip: float = 0.1, window: int = 50, horizon: int | None = None,
+                    yaw_slip: float = 0.1, yaw_slip_per_speed: float = 0.0, max_slip: float = 0.9,
+                    window: int = 50, horizon: int | None = None,
                     tol: float = 1e-3, scale_cumulant: bool = True,
                     terminate_off_lane: bool = False, actuation_noise: bool = True,
                     max_batch: int = 20_000) -> GVFTruth:
@@ -230,7 +237,8 @@ def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[
         n_rollouts: rollouts per state (one gives no standard error: NaN).
         action_low, action_high: the env's action box ([steer rad, target speed m/s]).
         rng: source of every rollout's actuation noise and actions.
-        params, yaw_slip: the vehicle (``sim.vehicle.p``, ``sim.vehicle.yaw_slip``).
+        params, yaw_slip, yaw_slip_per_speed, max_slip: the vehicle (``sim.vehicle.p`` and
+            its slip model, ``Jackal.slip``).
         window: label tracker's half window in waypoints (``sim.window``).
         horizon: steps summed (None: :func:`horizon_for` (gammas, tol)).
         scale_cumulant, terminate_off_lane, actuation_noise: see the module docstring.
@@ -247,7 +255,7 @@ def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[
     low, high = np.asarray(action_low, np.float64), np.asarray(action_high, np.float64)
     per = max(1, max_batch // n_rollouts)
     sums = [
-        _rollout_chunk(road, params, yaw_slip, window, starts[i:i + per], gammas, std,
+        _rollout_chunk(road, params, (yaw_slip, yaw_slip_per_speed, max_slip), window, starts[i:i + per], gammas, std,
                        n_rollouts, low, high, rng, k, scale_cumulant, terminate_off_lane,
                        actuation_noise)
         for i in range(0, len(starts), per)
@@ -270,4 +278,5 @@ def monte_carlo_gvf_in_sim(sim, starts: Sequence[SimState], *, action_low, actio
     kwargs.setdefault("actuation_noise", sim.actuation_noise)
     return monte_carlo_gvf(sim.road, starts, action_low=action_low, action_high=action_high,
                            params=sim.vehicle.p, yaw_slip=sim.vehicle.yaw_slip,
-                           window=sim.window, **kwargs)
+                           yaw_slip_per_speed=getattr(sim.vehicle, "yaw_slip_per_speed", 0.0),
+                           max_slip=getattr(sim.vehicle, "max_slip", 0.9), window=sim.window, **kwargs)
