@@ -15,6 +15,7 @@ from omegaconf import MISSING
 
 from gvfrl.config import JackalEnvConfig, register_configs
 
+from ..bags.config import ControllerConfig
 from .config import TEST_ROADS
 
 __all__ = ["TRAIN_ROADS", "BehaviorConfig", "PredictionStatesConfig",
@@ -24,18 +25,11 @@ __all__ = ["TRAIN_ROADS", "BehaviorConfig", "PredictionStatesConfig",
 TRAIN_ROADS = ["circle", "figure8", "kidney", "rectangle", "serpent", "triangle"]
 
 
-@dataclass
-class BehaviorConfig:
-    """The controller that drives the laps along which states are sampled: the appendix's
-    random-walk controller (:class:`gvfrl.sim.controllers.RandomWalkController`) with the bag
-    collector's settings (``gvfrl.bags.config``), so the states resemble the training data's.
-    Lengths m, speeds m/s."""
-
-    target_spacing: float = 0.25
-    reach: float = 0.05
-    pos_step: float = 0.02
-    pos_clip: float = 0.3
-    speed_step: float = 0.02
+#: The controller that drives the laps along which states are sampled: the appendix's
+#: random-walk controller (:class:`gvfrl.sim.controllers.RandomWalkController`) with the bag
+#: collector's settings, so the states resemble the training data's: the collector's own
+#: config class (one copy of the defaults). Lengths m, speeds m/s.
+BehaviorConfig = ControllerConfig
 
 
 @dataclass
