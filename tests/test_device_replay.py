@@ -103,3 +103,15 @@ def test_gvf_trainer_on_the_device_replay_resumes_exactly(dataset, tmp_path):
     host = GVFTrainer.offline(_cfg(), dataset, out_dir=tmp_path / "part", replay_storage="host")
     with pytest.raises(ValueError, match="device-resident replay"):
         host.resume()
+
+
+def test_a_chunk_larger_than_the_capacity_keeps_the_newest(dataset):
+    """The FIFO after a chunk longer than the buffer equals the host FIFO's (cursor included)."""
+    host, dev = _pair(dataset, capacity=5)
+    rows = host.transition_rows()
+    vindex = host.virtual_index(rows[:12])
+    for chunk in (vindex[:3], vindex[3:10], vindex[10:12]):
+        rho = torch.ones(chunk.numel())
+        host.extend(chunk, rho=rho)
+        dev.extend(chunk, rho=rho)
+    assert torch.equal(dev.stored()["vindex"], host.stored()["vindex"])

@@ -285,3 +285,33 @@ def test_run_loop_logs_every_log_every_and_checkpoints(tmp_path):
     d = _Counter(tmp_path, total=12)
     with pytest.raises(ValueError, match="total: checkpoint 10 != now 12"):
         d.resume()
+
+
+def test_a_deferred_nonfinite_flag_stops_before_checkpoint_pt(tmp_path):
+    """On an accelerator the NaN flag is read at logging steps; a checkpoint between two of them
+    reads it first, so checkpoint.pt never holds non-finite weights (simulated on the CPU)."""
+    c = _Counter(tmp_path)
+    c.train(2)
+    good = (tmp_path / "checkpoint.pt").read_bytes()  # written at the end of train(2)
+    c.value += 100.0  # "non-finite" weights of a later step
+    c._nonfinite, c._nonfinite_names = torch.tensor(True), ["loss_x"]
+    with pytest.raises(NonFiniteLossError, match="'loss_x' became non-finite by step 2"):
+        c.save_checkpoint()
+    assert (tmp_path / "checkpoint.pt").read_bytes() == good
+    assert float(load_checkpoint(tmp_path / "nonfinite_step2.pt")["value"]) == 102.0
+
+
+def test_generator_state_of_another_device_type_reseeds_deterministically():
+    from gvfrl.training import generator_state, restore_generator
+    g = torch.Generator().manual_seed(3)
+    same = generator_state(g)
+    draw = torch.rand(3, generator=g)
+    restore_generator(g, same)
+    assert torch.equal(torch.rand(3, generator=g), draw)  # same device type: exact
+    foreign = {"device": "cuda", "state": torch.arange(16, dtype=torch.uint8)}
+    with pytest.warns(RuntimeWarning, match="re-seeded"):
+        restore_generator(g, foreign)
+    a = torch.rand(3, generator=g)
+    with pytest.warns(RuntimeWarning):
+        restore_generator(g, foreign)
+    assert torch.equal(torch.rand(3, generator=g), a)

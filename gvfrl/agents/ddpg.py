@@ -67,7 +67,7 @@ class OnlineDDPGAgent(torch.nn.Module):
         cfg: a :class:`DDPGAlgoConfig` (or an OmegaConf node of it).
         max_speed_kmh: the env's top speed (speed normalization, psi's last entry).
         device: where the networks, losses and optimizers live (the replay's batches must be
-            there too).
+            there too); capturable: optimizers usable inside CUDA graphs.
 
     Attributes:
         predictor, discriminator: GVF modules (GVF-DDPG only, else None).
@@ -82,7 +82,7 @@ class OnlineDDPGAgent(torch.nn.Module):
             ``target_update_rate``.
     """
 
-    def __init__(self, cfg, max_speed_kmh: float, device="cpu") -> None:
+    def __init__(self, cfg, max_speed_kmh: float, device="cpu", *, capturable: bool = False) -> None:
         super().__init__()
         check_algo_config(cfg)
         self.device = torch.device(device)
@@ -101,7 +101,7 @@ class OnlineDDPGAgent(torch.nn.Module):
                 h, w, self.n_phi, speed_scale=self.speed_scale, light=cfg.light, channels_last=cfg.channels_last)
             self.predictor, self.discriminator = self.predictor.to(self.device), self.discriminator.to(self.device)
             self.psi_module = PsiModule(self.predictor, self.speed_scale)
-            self.gvf = GVFLearner(cfg, self.predictor, self.discriminator)
+            self.gvf = GVFLearner(cfg, self.predictor, self.discriminator, capturable=capturable)
             self.proposal, self.target_policy = self.gvf.proposal, self.gvf.target_policy
             self.gvf_loss, self.behavior_loss = self.gvf.gvf_loss, self.gvf.behavior_loss
             self.gvf_optim, self.behavior_optim = self.gvf.gvf_optim, self.gvf.behavior_optim
@@ -112,8 +112,10 @@ class OnlineDDPGAgent(torch.nn.Module):
         self.ddpg_loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True)
         self.ddpg_loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = FusedSoftUpdate(self.ddpg_loss, tau=cfg.target_update_rate)
-        self.actor_optim = make_adam(self.ddpg_loss.actor_network_params.values(True, True), cfg.lr_actor, cfg.fused_adam)
-        self.critic_optim = make_adam(self.ddpg_loss.value_network_params.values(True, True), cfg.lr_critic, cfg.fused_adam)
+        self.actor_optim = make_adam(self.ddpg_loss.actor_network_params.values(True, True), cfg.lr_actor,
+                                     cfg.fused_adam, capturable=capturable)
+        self.critic_optim = make_adam(self.ddpg_loss.value_network_params.values(True, True), cfg.lr_critic,
+                                      cfg.fused_adam, capturable=capturable)
 
     # ------------------------------------------------------------ policies
     def deterministic_policy(self):

@@ -84,7 +84,7 @@ class OnlineDDPGTrainer(RunLoop):
             torch.set_num_threads(int(algo.torch_threads))
         seed_everything(self.seed)
         self.low_dim = algo.agent == "ddpg_lowdim"
-        self.agent = OnlineDDPGAgent(algo, env_cfg.max_speed_kmh, device=self.device)
+        self.agent = OnlineDDPGAgent(algo, env_cfg.max_speed_kmh, device=self.device, capturable=cudagraphs)
         self.agent.compile_learn(compile=compile, cudagraphs=cudagraphs)
         self.env = make_online_env(env_cfg, cumulants=list(algo.cumulants), low_dim=self.low_dim, seed=self.seed,
                                    num_envs=algo.num_envs)

@@ -30,7 +30,8 @@ from tqdm.auto import tqdm
 from ..data.transitions import DatasetTransitions
 from ..objectives.precision import precision_dtype
 from ..objectives.target_update import FusedSoftUpdate
-from ..training import RunLoop, compile_step, make_adam, save_atomic, seed_everything
+from ..training import (RunLoop, compile_step, generator_state, make_adam, restore_generator, save_atomic,
+                        seed_everything)
 from ..modules.networks import (LIGHT_CHANNELS, PAPER_CHANNELS, ImageStateEncoder,
                                 PredictiveRepresentation)
 from ..objectives.bcq import BCQLoss
@@ -295,14 +296,15 @@ class BCQTrainer(RunLoop):
 
     def learner_state(self) -> dict:
         return {"loss": self.loss.state_dict(), "optim": self.optim.state_dict(),
-                "sampler_rng": self.sampler.generator.get_state(), "augment_rng": self.augment_generator.get_state()}
+                "sampler_rng": generator_state(self.sampler.generator),
+                "augment_rng": generator_state(self.augment_generator)}
 
     def load_learner_state(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
-        self.sampler.generator.set_state(state["sampler_rng"])
+        restore_generator(self.sampler.generator, state["sampler_rng"], "BCQTrainer sampler generator")
         if "augment_rng" in state:
-            self.augment_generator.set_state(state["augment_rng"])
+            restore_generator(self.augment_generator, state["augment_rng"], "BCQTrainer augment generator")
 
     def policy(self, num_samples: int | None = None) -> BCQPolicy:
         """The deployable BCQ policy (reads ``psi`` or, for E2E, the raw observation)."""

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from ..training.device import generator_state, restore_generator
 from .importance import ImportanceRatio
 from .replay import OfflineReplay
 
@@ -76,7 +77,9 @@ class DeviceOfflineReplay(OfflineReplay):
         self.device = torch.device(device)
         seed = int(torch.randint(2**62, (1,), generator=self.generator)) if generator is not None else 0
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
-        self._pix = torch.from_numpy(np.ascontiguousarray(self._pixels_np)).to(self.device)
+        pix = torch.from_numpy(np.ascontiguousarray(self._pixels_np))
+        # on the CPU an in-memory copy (not the memory map); elsewhere the copy to the device
+        self._pix = pix.clone() if self.device.type == "cpu" else pix.to(self.device)
         self._low_t = torch.from_numpy(self._low).to(self.device)
         self._sign = torch.from_numpy(self._low_sign).to(self.device)
         self._has_next_dev = self._has_next.to(self.device)
@@ -94,8 +97,13 @@ class DeviceOfflineReplay(OfflineReplay):
         return self._cumsum()[-1]
 
     def _cumsum(self) -> torch.Tensor:
+        """The prefix sums of the stored rho, recomputed (and checked, one host read) only after
+        the content changed: a draw itself reads nothing back."""
         if self._cdf is None:
             self._cdf = torch.cumsum(self._rho[: self._size].to(torch.float64), 0)
+            if self._size and not float(self._cdf[-1]) > 0:
+                self._cdf = None
+                raise RuntimeError("rho-proportional sampling: every stored rho is 0")
         return self._cdf
 
     @property
@@ -123,13 +131,14 @@ class DeviceOfflineReplay(OfflineReplay):
             raise ValueError(f"DeviceOfflineReplay.extend: rho has shape {tuple(rho.shape)}, expected {tuple(vindex.shape)}")
         if not bool(torch.isfinite(rho).all()) or bool((rho < 0).any()):
             raise ValueError("DeviceOfflineReplay.extend: rho must be finite and >= 0")
-        slots = (self._cursor + torch.arange(vindex.numel(), device=self.device)) % self.capacity
-        if vindex.numel() > self.capacity:  # only the newest capacity items survive, as in a FIFO
+        total = vindex.numel()
+        slots = (self._cursor + torch.arange(total, device=self.device)) % self.capacity
+        if total > self.capacity:  # only the newest capacity items survive, as in a FIFO
             slots, vindex, rho = slots[-self.capacity:], vindex[-self.capacity:], rho[-self.capacity:]
         self._vindex[slots] = vindex.to(self.device)
         self._rho[slots] = rho
-        self._cursor = (self._cursor + int(slots.numel())) % self.capacity
-        self._size = min(self.capacity, self._size + int(slots.numel()))
+        self._cursor = (self._cursor + total) % self.capacity
+        self._size = min(self.capacity, self._size + total)
         self._cdf = None
         return slots
 
@@ -156,8 +165,6 @@ class DeviceOfflineReplay(OfflineReplay):
             return torch.randint(n, (batch_size,), generator=self.generator, device=self.device), None
         cdf = self._cumsum()
         total = cdf[-1]
-        if float(total) <= 0:
-            raise RuntimeError("rho-proportional sampling: every stored rho is 0")
         u = torch.rand(batch_size, generator=self.generator, device=self.device, dtype=torch.float64) * total
         index = torch.searchsorted(cdf, u, right=True).clamp_(max=n - 1)
         return index, total / n
@@ -215,7 +222,7 @@ class DeviceOfflineReplay(OfflineReplay):
         n = self._size
         return {"device_fifo": {"vindex": self._vindex[:n].cpu(), "rho": self._rho[:n].cpu(),
                                 "cursor": self._cursor, "size": n},
-                "generator": self.generator.get_state()}
+                "generator": generator_state(self.generator)}
 
     def load_state_dict(self, state: dict) -> None:
         if "device_fifo" not in state:
@@ -227,4 +234,4 @@ class DeviceOfflineReplay(OfflineReplay):
         self._vindex[:n] = fifo["vindex"].to(self.device)
         self._rho[:n] = fifo["rho"].to(self.device)
         self._cursor, self._size, self._cdf = int(fifo["cursor"]), n, None
-        self.generator.set_state(state["generator"])
+        restore_generator(self.generator, state["generator"], "DeviceOfflineReplay generator")

@@ -35,7 +35,8 @@ from ..data.importance import ImportanceRatio
 from ..data.device_replay import make_offline_replay
 from ..modules.networks import make_behavior_discriminator, make_gvf_predictor
 from ..objectives.precision import precision_dtype
-from ..training import NonFiniteLossError, RunLoop, compile_step, make_adam, seed_everything
+from ..training import (NonFiniteLossError, RunLoop, compile_step, generator_state, make_adam, restore_generator,
+                        seed_everything)
 from .feeders import OfflineFeeder
 from .learner import GVFLearner, GVFLearnerConfig
 from .policies import LastActionGaussian, UniformBox
@@ -284,6 +285,8 @@ class GVFTrainer(RunLoop):
 
     def after_step(self, metrics: dict, before: int) -> None:
         record = {k: metrics[k] for k in ("loss_gvf", "loss_behavior", "rho_bar")}
+        if self.compiled:  # a compiled (CUDA-graphed) step reuses its output memory at the next call
+            record = {k: v.clone() for k, v in record.items()}
         self.history.append(record)
         if len(self.history) > 2 * max(self.config.history_size, 1):
             del self.history[: len(self.history) - self.config.history_size]
@@ -310,7 +313,7 @@ class GVFTrainer(RunLoop):
             **self.learner.optim_state(),
             "replay": self.replay.state_dict(),
             "feeder": self.feeder.state_dict(),
-            "augment_rng": self.augment_generator.get_state(),
+            "augment_rng": generator_state(self.augment_generator),
         }
 
     def load_learner_state(self, state: dict) -> None:
@@ -321,4 +324,4 @@ class GVFTrainer(RunLoop):
         self.replay.load_state_dict(state["replay"])
         self.feeder.load_state_dict(state["feeder"])
         if "augment_rng" in state:
-            self.augment_generator.set_state(state["augment_rng"])
+            restore_generator(self.augment_generator, state["augment_rng"], "GVFTrainer augment generator")

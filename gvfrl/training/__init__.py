@@ -12,9 +12,10 @@
 """
 
 from .checkpoint import rng_state, save_atomic, seed_everything, set_rng_state, truncate_csv_logs
-from .device import resolve_device, compile_step
+from .device import compile_step, generator_state, resolve_device, restore_generator
 from .loop import NonFiniteLossError, RunLoop
 from .optim import make_adam
 
 __all__ = ["RunLoop", "NonFiniteLossError", "make_adam", "rng_state", "set_rng_state", "seed_everything",
-           "save_atomic", "truncate_csv_logs", "resolve_device", "compile_step"]
+           "save_atomic", "truncate_csv_logs", "resolve_device", "compile_step", "generator_state",
+           "restore_generator"]

@@ -18,7 +18,7 @@ from typing import Callable
 
 import torch
 
-__all__ = ["resolve_device", "compile_step", "DEVICE_CHOICES"]
+__all__ = ["resolve_device", "compile_step", "DEVICE_CHOICES", "generator_state", "restore_generator"]
 
 DEVICE_CHOICES = "auto | cpu | cuda | cuda:N"
 
@@ -64,5 +64,36 @@ def compile_step(step: Callable, *, compile: bool = False, cudagraphs: bool = Fa
         step = torch.compile(step, mode=mode)
     if cudagraphs:
         from tensordict.nn import CudaGraphModule
-        step = CudaGraphModule(step, in_keys=[], out_keys=[], warmup=warmup)
+        # no in_keys/out_keys: the generic path, which copies every tensor of the (TensorDict)
+        # arguments into the graph's static inputs and clones the dict of outputs at replay
+        step = CudaGraphModule(step, warmup=warmup)
     return step
+
+
+def generator_state(generator: torch.Generator) -> dict:
+    """A generator's state tagged with its device type (for checkpoints)."""
+    return {"device": generator.device.type, "state": generator.get_state()}
+
+
+def restore_generator(generator: torch.Generator, saved, where: str = "generator") -> None:
+    """Restores :func:`generator_state` (or a bare state of earlier checkpoints).
+
+    A state written by a generator on another device type cannot be set (CPU and CUDA
+    generators keep different states): the generator is then re-seeded from the saved state's
+    bytes, deterministically, with a warning; the run continues, not bit-exactly.
+    """
+    import warnings
+    state = saved["state"] if isinstance(saved, dict) else saved
+    kind = saved.get("device") if isinstance(saved, dict) else None
+    if kind is None or kind == generator.device.type:
+        try:
+            generator.set_state(state)
+            return
+        except RuntimeError:
+            if kind is not None:
+                raise
+    seed = int.from_bytes(bytes(state.to(torch.uint8).flatten()[-8:].tolist()), "little") & (2**63 - 1)
+    generator.manual_seed(seed)
+    warnings.warn(f"{where}: the checkpoint's state was written on another device type "
+                  f"({kind or 'unknown'}), this generator is on {generator.device.type}: re-seeded "
+                  "from it; the resumed run is not a bit-exact continuation", RuntimeWarning)

@@ -16,7 +16,10 @@ The loop owns the rest, once for all learners: the step counter, the progress ba
 (TorchRL ``CSVLogger``, ``<out_dir>/<exp_name>/scalars/<name>.csv``) every ``log_every`` steps
 (metrics are read back to the host only then), checkpoints every ``checkpoint_every`` steps
 and at the end, the NaN stop (:class:`NonFiniteLossError` naming the term and the step, with a
-checkpoint ``nonfinite_step<N>.pt`` of the state before the failing step's optimizer step),
+checkpoint ``nonfinite_step<N>.pt`` for inspection: on the CPU the state when the bad term was
+found, before its own backward, although earlier parts of that step (a feed, the GVF update
+when the discriminator's loss is the bad one) have run; on an accelerator the state at the
+logging step that read the flag),
 and exact resume: ``checkpoint.pt`` holds the learner state, the step and every RNG state
 (python, numpy, torch, CUDA); :meth:`resume` refuses a checkpoint written with another
 config (other than :attr:`RESUMABLE_CHANGES`) and drops CSV rows a killed run wrote after it.
@@ -236,6 +239,8 @@ class RunLoop:
         """Writes ``<out_dir>/<name>`` atomically and flushes the CSV logs; returns the path."""
         if self.out_dir is None:
             raise RuntimeError(f"{type(self).__name__}.save_checkpoint: no out_dir configured")
+        if not name.startswith("nonfinite"):
+            self._check_deferred()  # never overwrite the last good checkpoint with non-finite weights
         flush_csv_logger(self.logger)
         return save_atomic(self.state_dict(), self.out_dir / name)
 
