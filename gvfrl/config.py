@@ -13,9 +13,9 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from .schema import section_schema
 from .sim.scene import SceneConfig
 
-_SCENE = SceneConfig()
 
 __all__ = ["JackalEnvConfig", "TorcsEnvConfig", "EffectsConfig", "SceneSchema",
            "register_configs", "make_env_from_config"]
@@ -39,32 +39,12 @@ class EffectsConfig:
     glare_radius: float = 0.05
 
 
-@dataclass
-class SceneSchema:
-    """The room around a Jackal road, baked into the floor texture (see
-    :class:`gvfrl.sim.scene.SceneConfig`, which holds the defaults' single copy; docs/simulator.md).
-    ``enabled: false`` = the plain taped carpet; each group also switches off on its own
-    (``lamps: 0``, ``furniture: 0``, ``seam_depth: 0``, ...)."""
-
-    enabled: bool = True
-    ambient: float = _SCENE.ambient
-    window: float = _SCENE.window
-    window_elevation: float = _SCENE.window_elevation
-    lamps: int = _SCENE.lamps
-    pool_gain: float = _SCENE.pool_gain
-    pool_radius: float = _SCENE.pool_radius
-    lamp_height: float = _SCENE.lamp_height
-    strip_width: list = field(default_factory=lambda: list(_SCENE.strip_width))
-    strip_contrast: float = _SCENE.strip_contrast
-    strip_tint: float = _SCENE.strip_tint
-    pile_shading: float = _SCENE.pile_shading
-    seam_depth: float = _SCENE.seam_depth
-    seam_width: float = _SCENE.seam_width
-    furniture: int = _SCENE.furniture
-    furniture_height: float = _SCENE.furniture_height
-    shadow_blur: float = _SCENE.shadow_blur
-    boxes: int = _SCENE.boxes
-    cables: int = _SCENE.cables
+#: The room around a Jackal road, baked into the floor texture: the fields and defaults of
+#: :class:`gvfrl.sim.scene.SceneConfig` (generated from it, so the two cannot drift apart;
+#: docs/simulator.md) plus ``enabled`` (false = the plain taped carpet); each group also
+#: switches off on its own (``lamps: 0``, ``furniture: 0``, ``seam_depth: 0``, ...).
+SceneSchema = section_schema("SceneSchema", SceneConfig, exclude=(), extra=[("enabled", bool, True)],
+                             module=__name__, doc="The env's ``scene`` section (see the comment above it).")
 
 
 @dataclass

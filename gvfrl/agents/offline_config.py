@@ -10,52 +10,22 @@ values.
 
 from __future__ import annotations
 
-import collections.abc
-import dataclasses
-import typing
 from dataclasses import dataclass, field
 
 from ..gvf.trainer import GVFTrainConfig
+from ..schema import section_schema
 from .offline import BCQTrainConfig
 
 __all__ = ["GVFSection", "BCQSection", "GVFAlgoConfig", "BCQAlgoConfig", "register_configs",
            "gvf_train_config", "bcq_train_config"]
 
 
-def section_schema(name: str, trainer_config: type, exclude: tuple[str, ...] = ("seed",),
-                   renamed: dict | None = None) -> type:
-    """A Hydra schema with the fields and defaults of ``trainer_config`` (minus ``exclude``).
-
-    Sequence-typed fields become lists (OmegaConf stores lists); every other field keeps its
-    declared type. Built from the trainer's dataclass, so the two cannot drift apart. Each
-    key of ``renamed`` (an earlier name) is an unset placeholder, so that setting it reaches
-    the config builder, whose error names the new key (instead of Hydra's "not in schema").
-    """
-    hints = typing.get_type_hints(trainer_config)
-    fields = []
-    for f in dataclasses.fields(trainer_config):
-        if f.name in exclude:
-            continue
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        declared = hints[f.name]
-        origin = typing.get_origin(declared) or declared
-        if isinstance(default, (tuple, list)) or origin in (list, tuple, collections.abc.Sequence):
-            fields.append((f.name, list, field(default_factory=lambda d=tuple(default): list(d))))
-        else:
-            fields.append((f.name, declared, field(default=default)))
-    for old in renamed or {}:
-        fields.append((old, typing.Optional[typing.Any], field(default=None)))
-    schema = dataclasses.make_dataclass(name, fields)
-    schema.__module__ = __name__
-    schema.__doc__ = f"The ``{trainer_config.__name__}`` fields as a Hydra section (see the module doc)."
-    return schema
-
-
 #: keys of earlier versions of ``algo.gvf`` and their names now.
 GVF_RENAMED = {"cumulant_names": "cumulants"}
 
-GVFSection = section_schema("GVFSection", GVFTrainConfig, exclude=("seed", "image_hw"), renamed=GVF_RENAMED)
-BCQSection = section_schema("BCQSection", BCQTrainConfig, renamed=BCQTrainConfig.RENAMED)
+GVFSection = section_schema("GVFSection", GVFTrainConfig, exclude=("seed", "image_hw"), renamed=GVF_RENAMED,
+                            module=__name__)
+BCQSection = section_schema("BCQSection", BCQTrainConfig, renamed=BCQTrainConfig.RENAMED, module=__name__)
 
 
 @dataclass
