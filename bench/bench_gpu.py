@@ -161,24 +161,33 @@ def gvf_sota(ds, light: bool):
     return step
 
 
+def run_variants(name: str, key: str, variants: str, make_step, base, rates: dict, args) -> None:
+    """Times ``make_step(compile, cudagraphs, precision)`` for each ``<mode>_<precision>``
+    variant (mode eager | compile | cudagraphs); CUDA graphs are reported skipped off CUDA.
+    ``base`` None: the first variant is the baseline."""
+    for variant in variants.split(","):
+        mode, precision = variant.split("_")
+        if mode == "cudagraphs" and DEVICE.type != "cuda":
+            emit(f"{name}_{variant}", None, "updates/s", skipped="CUDA graphs need CUDA")
+            continue
+        t0 = time.perf_counter()
+        step = make_step(mode in ("compile", "cudagraphs"), mode == "cudagraphs", precision)
+        r = rate(step, args.seconds, warmup=8 if mode != "eager" else 3)
+        rates[f"{key}_{variant}"] = r
+        base = r if base is None else base
+        emit(f"{name}_{variant}", r, "updates/s", base, setup_s=round(time.perf_counter() - t0, 1))
+        if variant in ("eager_fp32", args.profile_variant):
+            profile(f"{name}_{variant}", step)
+
+
 def bench_gvf(args, tmp: Path, rates: dict) -> None:
     ds = gvf_dataset(args.gvf_rows, tmp)
     label = "light" if args.quick else "paper"
     light = args.quick
     base = rate(gvf_sota(ds, light), args.seconds)
     emit(f"gvf_update_{label}_sota_baseline", base, "updates/s")
-    for variant in args.gvf_variants.split(","):
-        mode, precision = variant.split("_")
-        if mode == "cudagraphs" and DEVICE.type != "cuda":
-            emit(f"gvf_update_{label}_{variant}", None, "updates/s", skipped="CUDA graphs need CUDA")
-            continue
-        t0 = time.perf_counter()
-        step = gvf_ours(ds, light, mode in ("compile", "cudagraphs"), mode == "cudagraphs", precision)
-        r = rate(step, args.seconds, warmup=8 if mode != "eager" else 3)
-        rates[f"gvf_{variant}"] = r
-        emit(f"gvf_update_{label}_{variant}", r, "updates/s", base, setup_s=round(time.perf_counter() - t0, 1))
-        if variant in ("eager_fp32", args.profile_variant):
-            profile(f"gvf_{label}_{variant}", step)
+    run_variants(f"gvf_update_{label}", "gvf", args.gvf_variants,
+                 lambda c, g, p: gvf_ours(ds, light, c, g, p), base, rates, args)
 
 
 # ------------------------------------------------------------------ BCQ
@@ -205,19 +214,11 @@ def bench_bcq(args, rates: dict) -> None:
     base_tr = BCQTrainer(BCQTrainConfig(**cfg), PsiOnDevice(torch.device("cpu")), 11, device=DEVICE)
     base = rate(base_tr.train_step, args.seconds)
     emit("bcq_psi_eager_host_fed_baseline", base, "updates/s")
-    for variant in args.bcq_variants.split(","):
-        mode, precision = variant.split("_")
-        if mode == "cudagraphs" and DEVICE.type != "cuda":
-            emit(f"bcq_psi_{variant}", None, "updates/s", skipped="CUDA graphs need CUDA")
-            continue
-        t0 = time.perf_counter()
-        tr = BCQTrainer(BCQTrainConfig(**cfg, precision=precision), PsiOnDevice(DEVICE), 11, device=DEVICE,
-                        compile=mode in ("compile", "cudagraphs"), cudagraphs=mode == "cudagraphs")
-        r = rate(tr.train_step, args.seconds, warmup=8 if mode != "eager" else 3)
-        rates[f"bcq_{variant}"] = r
-        emit(f"bcq_psi_{variant}", r, "updates/s", base, setup_s=round(time.perf_counter() - t0, 1))
-        if variant in ("eager_fp32", args.profile_variant):
-            profile(f"bcq_psi_{variant}", tr.train_step)
+
+    def make(c, g, p):
+        return BCQTrainer(BCQTrainConfig(**cfg, precision=p), PsiOnDevice(DEVICE), 11, device=DEVICE,
+                          compile=c, cudagraphs=g).train_step
+    run_variants("bcq_psi", "bcq", args.bcq_variants, make, base, rates, args)
 
 
 def bench_e2e(args, tmp: Path, rates: dict) -> None:
@@ -225,21 +226,12 @@ def bench_e2e(args, tmp: Path, rates: dict) -> None:
     from gvfrl.data.synthetic import make_synthetic_dataset
     ds = make_synthetic_dataset(4000, H, W, n_bags=2, seed=0, path=tmp / "e2e_ds")
     cfg = dict(total_updates=10**9, log_every=10**6, checkpoint_every=0, light=args.quick)
-    base = None
-    for variant in args.e2e_variants.split(","):
-        mode, precision = variant.split("_")
-        if mode == "cudagraphs" and DEVICE.type != "cuda":
-            emit(f"e2e_bcq_{variant}", None, "updates/s", skipped="CUDA graphs need CUDA")
-            continue
+
+    def make(c, g, p):
         ext = make_e2e_extractor(H, W, light=args.quick)
-        tr = BCQTrainer(BCQTrainConfig(**cfg, precision=precision), ImageTransitions(ds), ext.module.out_features,
-                        feature_extractor=ext, device=DEVICE, compile=mode in ("compile", "cudagraphs"),
-                        cudagraphs=mode == "cudagraphs")
-        r = rate(tr.train_step, args.seconds, warmup=8 if mode != "eager" else 3)
-        rates[f"e2e_{variant}"] = r
-        if base is None:
-            base = r
-        emit(f"e2e_bcq_{variant}", r, "updates/s", base)
+        return BCQTrainer(BCQTrainConfig(**cfg, precision=p), ImageTransitions(ds), ext.module.out_features,
+                          feature_extractor=ext, device=DEVICE, compile=c, cudagraphs=g).train_step
+    run_variants("e2e_bcq", "e2e", args.e2e_variants, make, None, rates, args)
 
 
 # ------------------------------------------------------------------ DDPG
@@ -312,15 +304,13 @@ def bench_replay(args, tmp: Path, rates: dict) -> None:
         rho = torch.rand(vindex.numel()) * 5 + 0.01
         for a, b in zip(vindex.split(50_000), rho.split(50_000)):
             replay.extend(a, rho=b)
-        if storage == "host":
-            def step():
-                replay.sample(B, "rho").pin_memory().to(DEVICE, non_blocking=True) if DEVICE.type == "cuda" \
-                    else replay.sample(B, "rho")
-        else:
-            def step():
-                replay.sample(B, "rho")
+        copy = storage == "host" and DEVICE.type == "cuda"  # host batches: pinned, copied over
+
+        def step(replay=replay, copy=copy):
+            batch = replay.sample(B, "rho")
+            if copy:
+                batch.pin_memory().to(DEVICE, non_blocking=True)
         out[storage] = rate(step, args.seconds)
-        del replay
     rates["replay_device"], rates["replay_host"] = out["device"], out["host"]
     emit(f"replay_batches_per_s_device_{args.replay_rows // 1000}k", out["device"], "batches/s", out["host"])
     emit(f"replay_batches_per_s_host_pinned_{args.replay_rows // 1000}k", out["host"], "batches/s")
