@@ -30,25 +30,48 @@ def demo_train_overrides() -> list[str]:
     return list(yaml.safe_load((ROOT / "conf" / "pipeline.yaml").read_text())["train_overrides"])
 
 
-def run_seed(seed: int, dataset: Path, out: Path) -> dict:
+DEMO_GRID = ["grid.roads=[rectangle_round]", "grid.max_speeds=[0.4]", "grid.directions=[ccw,cw]", "duration_s=90"]
+
+
+def _run(args: list[str], log: Path) -> None:
+    """Run ``python -m <args>`` single-threaded; on failure, raise with the log's tail."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    tdir, edir = out / f"seed{seed}" / "train", out / f"seed{seed}" / "eval"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "w") as f:
+        rc = subprocess.run([sys.executable, "-m", *args], env=env, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+    if rc:
+        raise RuntimeError(f"python -m {' '.join(args[:2])} failed (rc {rc}); its log: {log}\n"
+                           + "".join(open(log).readlines()[-20:]))
+
+
+def train_seed(seed: int, dataset: Path, tdir: Path, extra: list[str] = ()) -> Path:
+    """GVF-BCQ with the demo's train overrides (plus ``extra``) into ``tdir``; kept if done."""
     if not (tdir / "policy.pt").exists():
-        subprocess.run([sys.executable, "-m", "gvfrl.train", "algo=gvf_bcq", f"dataset={dataset}", f"seed={seed}",
-                        f"out_dir={tdir}", "progress=false", "device=cpu", f"hydra.run.dir={tdir}/hydra",
-                        *demo_train_overrides()], check=True, env=env, capture_output=True, cwd=ROOT)
+        _run(["gvfrl.train", "algo=gvf_bcq", f"dataset={dataset}", f"seed={seed}", f"out_dir={tdir}",
+              "progress=false", "device=cpu", f"hydra.run.dir={tdir}/hydra", *demo_train_overrides(), *extra],
+             tdir.parent / f"{tdir.name}.log")
+    return tdir / "policy.pt"
+
+
+def evaluate_policy(policy: Path, edir: Path, seed: int, grid: list[str] = DEMO_GRID) -> list[dict]:
+    """Closed-loop runs of ``policy`` on ``grid`` into ``edir``; one dict per run."""
     if not (edir / "summary.csv").exists():
-        subprocess.run([sys.executable, "-m", "gvfrl.evaluate", "policy=checkpoint", f"policy.path={tdir / 'policy.pt'}",
-                        "policy.device=cpu", f"out_dir={edir}", "grid.roads=[rectangle_round]", "grid.max_speeds=[0.4]",
-                        "grid.directions=[ccw,cw]", "duration_s=90", f"seed={seed}", "workers=1", "progress=false",
-                        f"hydra.run.dir={edir}/hydra"], check=True, env=env, capture_output=True, cwd=ROOT)
-    rows = list(csv.DictReader(open(edir / "summary.csv")))
+        _run(["gvfrl.evaluate", "policy=checkpoint", f"policy.path={policy}", "policy.device=cpu", f"out_dir={edir}",
+              *grid, f"seed={seed}", "workers=1", "progress=false", f"hydra.run.dir={edir}/hydra"],
+             edir.parent / f"{edir.name}.log")
     runs = []
-    for r in rows:
+    for r in csv.DictReader(open(edir / "summary.csv")):
         stopped = r["left_lane"] == "True"  # the emergency stop: the robot left the lane
-        runs.append({"direction": r["direction"], "completed": not stopped,
-                     "emergency_stop_s": float(r["stop_time_s"]) if stopped else None,
-                     "reward_per_s": float(r["reward_per_s"]), "avg_abs_alpha": float(r["avg_abs_alpha"])})
+        runs.append({"road": r["road"], "max_speed": float(r["max_speed"]), "direction": r["direction"],
+                     "completed": not stopped, "emergency_stop_s": float(r["stop_time_s"]) if stopped else None,
+                     "reward_per_s": float(r["reward_per_s"]), "avg_abs_alpha": float(r["avg_abs_alpha"]),
+                     "near_out_of_lane": float(r["near_out_of_lane"])})
+    return runs
+
+
+def run_seed(seed: int, dataset: Path, out: Path) -> dict:
+    tdir, edir = out / f"seed{seed}" / "train", out / f"seed{seed}" / "eval"
+    runs = evaluate_policy(train_seed(seed, dataset, tdir), edir, seed)
     rec = {"seed": seed, "runs": runs, "both_completed": all(x["completed"] for x in runs)}
     print(json.dumps(rec), flush=True)
     return rec

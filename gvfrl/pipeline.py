@@ -35,7 +35,10 @@ class PipelineConfig:
     """``conf/pipeline.yaml``. Lengths m, speeds m/s, durations s."""
 
     out: str = "outputs/demo"
-    seed: int = 0
+    seed: int = 0                 # data collection, and the training seed when train_seeds is empty
+    # training seeds on the one dataset (GVF-BCQ, E2E-BCQ; each evaluated with its own seed);
+    # empty = [seed]. With several, results.md adds means with 95% CIs over seeds (seeds.md).
+    train_seeds: List[int] = field(default_factory=list)
     preview: bool = True
     # collect
     train_roads: List[str] = field(default_factory=lambda: ["circle", "kidney", "serpent"])
@@ -111,13 +114,27 @@ def _process(cfg, out: Path, bags: Path) -> Path:
     return ds
 
 
-def _train(cfg, out: Path, ds: Path, algo: str) -> Path:
-    """Train ``algo`` (gvf_bcq or e2e_bcq) into ``<out>/train`` (GVF-BCQ) or
-    ``<out>/train_e2e``; a finished policy is kept, an interrupted run resumes."""
+def train_seeds(cfg) -> list[int]:
+    """The training seeds: ``cfg.train_seeds``, or ``[cfg.seed]`` when it is empty."""
+    seeds = [int(s) for s in (cfg.train_seeds or [cfg.seed])]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"pipeline.train_seeds: {seeds} repeats a seed")
+    return seeds
+
+
+def _seed_dir(cfg, folder: Path, seed: int) -> Path:
+    """One seed keeps the single-run layout (``train/``); several get ``train/seed<k>``."""
+    return folder if train_seeds(cfg) == [cfg.seed] else folder / f"seed{seed}"
+
+
+def _train(cfg, out: Path, ds: Path, algo: str, seed: int) -> Path:
+    """Train ``algo`` (gvf_bcq or e2e_bcq) with ``seed`` into ``<out>/train`` (GVF-BCQ) or
+    ``<out>/train_e2e`` (``.../seed<k>`` with several seeds); a finished policy is kept, an
+    interrupted run resumes."""
     from .train import run as train_run
-    tdir = out / ("train" if algo == "gvf_bcq" else "train_e2e")
+    tdir = _seed_dir(cfg, out / ("train" if algo == "gvf_bcq" else "train_e2e"), seed)
     overrides = list(cfg.train_overrides if algo == "gvf_bcq" else cfg.e2e_overrides)
-    c = _compose("train", {"dataset": ds, "out_dir": tdir, "seed": cfg.seed, "progress": cfg.progress,
+    c = _compose("train", {"dataset": ds, "out_dir": tdir, "seed": seed, "progress": cfg.progress,
                            "keep_freed_memory": cfg.keep_freed_memory, "device": cfg.device},
                  choices=[f"algo={algo}"], overrides=overrides)
     if not (tdir / "policy.pt").exists():
@@ -128,10 +145,14 @@ def _train(cfg, out: Path, ds: Path, algo: str) -> Path:
 
 
 _POLICY = {"gvf_bcq": ("checkpoint", "GVF-BCQ"), "e2e_bcq": ("checkpoint", "E2E-BCQ"),
-           "mpc": ("mpc", "MPC"), "pure_pursuit": ("pure_pursuit", "PP")}
+           "mpc": ("mpc", "MPC"), "mpc_ideal": ("mpc_ideal", "MPC-ideal"), "pure_pursuit": ("pure_pursuit", "PP")}
+LEARNED = ("gvf_bcq", "e2e_bcq")
 
 
 def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
+    """Evaluate every method; a learned one once per training seed (with that seed), a
+    controller once (with ``cfg.seed``). Each row carries its ``train_seed`` (None for the
+    controllers)."""
     from .evaluation.outputs import read_summary_csv
     from .evaluation import evaluate
     rows = []
@@ -139,16 +160,19 @@ def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
         if method not in _POLICY:
             raise ValueError(f"pipeline.methods: unknown method {method!r} (known: {list(_POLICY)})")
         group, label = _POLICY[method]
-        edir = out / "eval" / method
-        if not (edir / "summary.csv").exists():
-            values = {"policy.label": label, "out_dir": edir, "grid.roads": list(cfg.eval_roads),
-                      "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
-                      "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
-                      "seed": cfg.seed, "workers": cfg.workers, "progress": cfg.progress}
-            if group == "checkpoint":
-                values.update({"policy.path": policies[method], "policy.device": cfg.device})
-            evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)
-        rows += read_summary_csv(edir / "summary.csv")
+        for seed in (train_seeds(cfg) if method in LEARNED else [None]):
+            edir = out / "eval" / method
+            edir = edir if seed is None else _seed_dir(cfg, edir, seed)
+            if not (edir / "summary.csv").exists():
+                values = {"policy.label": label, "out_dir": edir, "grid.roads": list(cfg.eval_roads),
+                          "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
+                          "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
+                          "seed": cfg.seed if seed is None else seed, "workers": cfg.workers,
+                          "progress": cfg.progress}
+                if group == "checkpoint":
+                    values.update({"policy.path": policies[method, seed], "policy.device": cfg.device})
+                evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)
+            rows += [{**r, "train_seed": seed} for r in read_summary_csv(edir / "summary.csv")]
     return rows
 
 
@@ -159,12 +183,27 @@ def _combine(out: Path, rows: list[dict]) -> Path:
     comb = out / "eval" / "combined"
     comb.mkdir(parents=True, exist_ok=True)
     traces = {}
+    seeds = {r["train_seed"] for r in rows if r["train_seed"] is not None}
+    first = min(seeds, default=None)
     for method_dir in (out / "eval").iterdir():
-        for f in sorted((method_dir / "runs").glob("*.csv")) if method_dir.name != "combined" else []:
-            traces[f.stem] = read_trace_csv(f)
-    report = write_report(comb, rows, title=f"gvfrl pipeline ({out.name}): closed-loop evaluation")
-    plot_evaluation(None, rows, out_dir=comb, traces=traces, trajectories=False)
-    shutil.copy(report, out / "results.md")
+        if method_dir.name == "combined":
+            continue
+        for runs in (method_dir / "runs", method_dir / f"seed{first}" / "runs"):
+            for f in sorted(runs.glob("*.csv")):
+                traces[f.stem] = read_trace_csv(f)
+    if len(seeds) > 1:
+        from .evaluation.seed_report import write_seed_report
+        text = write_seed_report(comb / "seeds.md", rows,
+                                 title=f"gvfrl pipeline ({out.name}): {len(seeds)} training seeds").read_text()
+        rows_first = [r for r in rows if r["train_seed"] in (None, first)]
+        report = write_report(comb, rows_first, title=f"gvfrl pipeline ({out.name}): closed-loop evaluation, "
+                                                      f"training seed {first} (all seeds: seeds.md)")
+        (out / "results.md").write_text(text + "\n\n" + report.read_text())
+    else:
+        report = write_report(comb, rows, title=f"gvfrl pipeline ({out.name}): closed-loop evaluation")
+        shutil.copy(report, out / "results.md")
+    plot_evaluation(None, [r for r in rows if r["train_seed"] in (None, first)],
+                    out_dir=comb, traces=traces, trajectories=False)
     return out / "results.md"
 
 
@@ -191,10 +230,11 @@ def run_pipeline(cfg) -> Path:
     times["process"] = time.time() - t
     t = time.time()
     policies = {}
-    for algo in [m for m in cfg.methods if m in ("gvf_bcq", "e2e_bcq")]:
-        _stage("train: GVF predictions, then BCQ on psi" if algo == "gvf_bcq"
-               else "train: E2E-BCQ on pixels")
-        policies[algo] = _train(cfg, out, ds, algo)
+    for seed in train_seeds(cfg):
+        for algo in [m for m in cfg.methods if m in LEARNED]:
+            _stage(("train: GVF predictions, then BCQ on psi" if algo == "gvf_bcq"
+                    else "train: E2E-BCQ on pixels") + f" (seed {seed})")
+            policies[algo, seed] = _train(cfg, out, ds, algo, seed)
     times["train"] = time.time() - t
     t = time.time()
     _stage("evaluate: " + ", ".join(cfg.methods))

@@ -74,12 +74,69 @@ def test_process_and_train_are_skipped_once_complete(cfg, monkeypatch):
     pipeline._process(cfg, out, bags)
     assert len(proc.calls) == 1 and list(proc.calls[0].inputs) == [str(bags)]
     assert proc.calls[0].roads_file == str(bags / "roads.yaml")
-    policy = pipeline._train(cfg, out, ds, "gvf_bcq")
-    pipeline._train(cfg, out, ds, "gvf_bcq")
+    policy = pipeline._train(cfg, out, ds, "gvf_bcq", cfg.seed)
+    pipeline._train(cfg, out, ds, "gvf_bcq", cfg.seed)
     assert len(train.calls) == 1 and policy == out / "train" / "policy.pt"
     t = train.calls[0]
     assert t.algo.name == "gvf_bcq" and t.dataset == str(ds) and t.out_dir == str(out / "train")
     assert t.algo.gvf.total_updates == 7  # the user's override string still applies
     assert t.device == cfg.device and t.seed == cfg.seed
-    pipeline._train(cfg, out, ds, "e2e_bcq")  # another method is its own stage
+    pipeline._train(cfg, out, ds, "e2e_bcq", cfg.seed)  # another method is its own stage
     assert len(train.calls) == 2 and train.calls[1].out_dir == str(out / "train_e2e")
+
+
+def test_several_training_seeds_share_one_dataset_and_report_intervals(cfg, monkeypatch):
+    """train_seeds=[3, 5]: one collection and dataset; each learned method trained and evaluated
+    once per seed (with that seed) in seed<k> folders; a controller evaluated once; results.md
+    starts with the over-seeds report."""
+    import gvfrl.bags.build as build_mod
+    import gvfrl.bags.collect as collect_mod
+    import gvfrl.evaluation as evaluation_mod
+    import gvfrl.train as train_mod
+    from gvfrl.evaluation.outputs import SUMMARY_COLUMNS, write_summary_csv
+    cfg.train_seeds = [3, 5]
+    cfg.methods = ["gvf_bcq", "e2e_bcq", "mpc"]
+    cfg.preview = False
+    monkeypatch.setattr(collect_mod, "collect", Recorder(lambda c: Path(c.out).mkdir(parents=True)))
+    monkeypatch.setattr(build_mod, "build_dataset", Recorder(
+        lambda c: (Path(c.out).mkdir(parents=True), (Path(c.out) / "meta.json").write_text("{}"))))
+
+    def write_policy(c):
+        Path(c.out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(c.out_dir) / "policy.pt").write_text(f"seed {c.seed}")
+    train = Recorder(write_policy)
+    monkeypatch.setattr(train_mod, "run", train)
+    evals = []
+
+    def fake_evaluate(c, out_dir):
+        evals.append(c)
+        seed_reward = {3: 2.0, 5: 2.4}.get(c.seed, 1.0) + (0.5 if c.policy.label == "GVF-BCQ" else 0.0)
+        row = {k: 0.0 for k in SUMMARY_COLUMNS}
+        row.update(run="r", experiment=f"{c.policy.label}-0.4-CCW", method=c.policy.label, road="rectangle_round",
+                   base_road="rectangle_round", damaged=False, direction="ccw", max_speed=0.4, seed=1,
+                   reward_per_s=seed_reward, left_lane=False, steps=10, duration_s=90.0)
+        write_summary_csv(Path(out_dir) / "summary.csv", [row])
+    monkeypatch.setattr(evaluation_mod, "evaluate", fake_evaluate)
+    monkeypatch.setattr("gvfrl.evaluation.plots.plot_evaluation", lambda *a, **k: [])
+    out = Path(cfg.out)
+    results = pipeline.run_pipeline(cfg)
+    assert sorted((Path(c.out_dir).relative_to(out).as_posix(), c.seed) for c in train.calls) == [
+        ("train/seed3", 3), ("train/seed5", 5), ("train_e2e/seed3", 3), ("train_e2e/seed5", 5)]
+    assert sorted((Path(c.out_dir).relative_to(out).as_posix(), c.seed) for c in evals) == [
+        ("eval/e2e_bcq/seed3", 3), ("eval/e2e_bcq/seed5", 5), ("eval/gvf_bcq/seed3", 3),
+        ("eval/gvf_bcq/seed5", 5), ("eval/mpc", cfg.seed)]
+    gvf_policy = next(c for c in evals if c.policy.label == "GVF-BCQ" and c.seed == 5).policy.path
+    assert Path(gvf_policy).read_text() == "seed 5"  # each seed evaluates its own policy
+    text = results.read_text()
+    assert text.startswith("# gvfrl pipeline (demo): 2 training seeds")
+    # GVF-BCQ 2.5 / 2.9 against E2E-BCQ 2.0 / 2.4: the difference is 0.5 whatever the resample
+    assert "| GVF-BCQ minus E2E-BCQ, reward per second (all test runs) |" in text
+    assert "0.500 [0.500, 0.500]" in text or "0.500 [0.100, 0.900]" in text
+    pipeline.run_pipeline(cfg)  # everything done: nothing runs again
+    assert len(train.calls) == 4 and len(evals) == 5
+
+
+def test_train_seeds_must_not_repeat(cfg):
+    cfg.train_seeds = [1, 1]
+    with pytest.raises(ValueError, match="repeats a seed"):
+        pipeline.train_seeds(cfg)
