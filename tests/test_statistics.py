@@ -96,3 +96,26 @@ def test_findings_sign_and_verdict_on_made_up_runs():
     text = seed_report(rows)
     assert "| GVF-BCQ-0.4-CCW | rectangle_round | 2.68 |" in text
     assert "| E2E-BCQ-0.4-CCW | rectangle_round | 1.26 |" in text
+
+
+def test_torcs_findings_from_the_last_evaluation_of_each_seed():
+    from gvfrl.evaluation.torcs_plots import final_values, findings_table
+
+    def run(seed, length, alpha):
+        steps = np.array([1000, 2000])
+        sc = {}
+        for road, (ln, al) in {"dirt-4": (length, alpha), "spring": (length + 10, alpha)}.items():
+            sc[f"eval_episode_length_{road}"] = (steps, np.array([1.0, ln]))  # only the last counts
+            sc[f"eval_mean_abs_alpha_{road}"] = (steps, np.array([0.9, al]))
+        sc["eval_episode_length_mean"] = (steps, np.array([0.0, 999.0]))  # the tracks' mean: excluded
+        return {"seed": seed, "scalars": sc}
+    runs = {"gvf_ddpg": [run(0, 200, 0.1), run(1, 190, 0.12)], "ddpg_image": [run(0, 50, 0.3), run(1, 60, 0.3)]}
+    roads = ["dirt-4", "spring", "mean"]
+    assert final_values(runs["gvf_ddpg"], "episode_length", roads) == {0: [200.0, 210.0], 1: [190.0, 200.0]}
+    text = findings_table(runs, roads)
+    # episode length: 200 - 60 = 140 on average; every resample favours GVF-DDPG
+    line = next(l for l in text.splitlines() if "| episode_length |" in l and "ddpg_image" in l)
+    assert "| 140.000 [" in line and "**holds**" in line
+    alpha = next(l for l in text.splitlines() if "| mean_abs_alpha |" in l)
+    assert "| -0.190 [" in alpha and "**holds**" in alpha
+    assert "myopic" not in text  # no ablation runs: no ablation rows

@@ -152,7 +152,7 @@ def plot_multirun(multirun_dir, out_dir=None, finished_only: bool = False) -> li
         outside_legend(fig, axes, title="agent (n = seeds); band: ± std over seeds")
         written.append(save(fig, out / f"{stem}.png", title, dpi=90))
     table = out / "final_table.md"
-    table.write_text(final_table(runs_by_name, roads))
+    table.write_text(final_table(runs_by_name, roads) + "\n" + findings_table(runs_by_name, roads))
     written.append(table)
     return written
 
@@ -171,6 +171,47 @@ def final_table(runs_by_name: dict, roads: list[str]) -> str:
                 frames = f"{int(np.mean(fr))}" if fr else "-"
             cells.append(f"{np.mean(vals):.3g} ± {np.std(vals):.2g}" if vals else "-")
         lines.append(f"| {name} | {len(runs)} | {frames} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+#: (agent a, agent b, metric, expected sign of a - b, the paper's claim) for findings_table
+TORCS_FINDINGS = (
+    ("gvf_ddpg", "ddpg_image", "episode_length", +1, "GVF-DDPG learns to drive; DDPG-Image is unstable (Figs. 24)"),
+    ("gvf_ddpg", "ddpg_image", "mean_abs_alpha", -1, "GVF-DDPG keeps the lane centre better (Fig. 25)"),
+    ("gvf_ddpg", "gvf_ddpg_myopic", "mean_abs_alpha", -1, "multi-horizon beats myopic (gamma = 0) predictions"),
+    ("gvf_ddpg", "gvf_ddpg_myopic", "mean_abs_beta", -1, "multi-horizon beats myopic on road angle (Fig. 26)"),
+    ("gvf_ddpg", "gvf_ddpg_single", "mean_abs_alpha", -1, "multi-horizon beats the single gamma = 0.95"),
+    ("gvf_ddpg", "gvf_ddpg_single", "mean_abs_beta", -1, "multi-horizon beats single gamma on road angle"),
+    ("ddpg_lowdim", "ddpg_image", "episode_length", +1, "DDPG-LowDim (alpha, beta given) does well"),
+)
+
+
+def final_values(runs: list[dict], metric: str, roads: list[str]) -> dict:
+    """{seed: [last evaluation of ``metric`` on each test track]} (the tracks' mean excluded)."""
+    out = {}
+    for r in runs:
+        vals = [r["scalars"][f"eval_{metric}_{road}"][1][-1] for road in roads
+                if road != "mean" and f"eval_{metric}_{road}" in r["scalars"]]
+        if vals:
+            out[r["seed"]] = vals
+    return out
+
+
+def findings_table(runs_by_name: dict, roads: list[str]) -> str:
+    """The appendix's TORCS claims at the last evaluation: a - b over seeds and tracks with its
+    95% two-level bootstrap interval (seeds, then tracks) and the verdict."""
+    from .statistics import bootstrap_difference, verdict
+    lines = ["## The paper's TORCS findings at the last evaluation", "",
+             "a minus b, mean over seeds and test tracks [95% two-level bootstrap interval: seeds, then "
+             "tracks]. A short episode's mean |alpha| covers only the steps it drove.", "",
+             "| claim | a | b | metric | a minus b | seeds (a, b) | verdict |", "|---|---|---|---|---:|---|---|"]
+    for a, b, metric, sign, claim in TORCS_FINDINGS:
+        va, vb = final_values(runs_by_name.get(a, []), metric, roads), final_values(runs_by_name.get(b, []), metric, roads)
+        if not va or not vb:
+            continue
+        eff = bootstrap_difference(va, vb)
+        lines.append(f"| {claim} | {a} | {b} | {metric} | {eff.fmt()} | {len(va)}, {len(vb)} | "
+                     f"**{verdict(eff, sign) if min(len(va), len(vb)) > 1 else 'not settled (one seed)'}** |")
     return "\n".join(lines) + "\n"
 
 
