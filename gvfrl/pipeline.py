@@ -53,6 +53,9 @@ class PipelineConfig:
     eval_directions: List[str] = field(default_factory=lambda: ["ccw", "cw"])
     eval_seconds: float = 90.0
     methods: List[str] = field(default_factory=lambda: ["gvf_bcq", "mpc", "pure_pursuit"])
+    # the prediction check of every trained GVF-BCQ predictor (python -m gvfrl.evaluate_predictions)
+    # into <out>/predictions[/seed<k>]; about a minute each
+    check_predictions: bool = False
     workers: int = 2
     progress: bool = True
     # gvfrl.malloc, applied when the first train stage starts and kept by this process for
@@ -67,9 +70,11 @@ def _register():
     from .train import register_configs as reg_train
     from .bags.config import register_configs as reg_bags
     from .evaluation.config import register_eval_configs
+    from .evaluation.prediction_config import register_prediction_configs
     reg_train()
     reg_bags()
     register_eval_configs()
+    register_prediction_configs()
     ConfigStore.instance().store(name="pipeline_schema", node=PipelineConfig)
 
 
@@ -142,6 +147,23 @@ def _train(cfg, out: Path, ds: Path, algo: str, seed: int) -> Path:
     else:
         print(f"policy already trained: {tdir / 'policy.pt'}")
     return tdir / "policy.pt"
+
+
+def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
+    """The GVF predictions of ``policy`` against the simulator's truth into
+    ``<out>/predictions`` (``.../seed<k>``); kept once done. tau and the cumulant scaling are
+    the trained ones (``algo.gvf`` of the train config)."""
+    from .evaluation.predictions import evaluate_predictions
+    pdir = _seed_dir(cfg, out / "predictions", seed)
+    if (pdir / "metrics.json").exists():
+        print(f"predictions already checked: {pdir}")
+        return pdir
+    gvf = _compose("train", {}, choices=["algo=gvf_bcq"], overrides=list(cfg.train_overrides)).algo.gvf
+    c = _compose("evaluate_predictions", {"predictor": policy, "out_dir": pdir, "progress": cfg.progress,
+                                          "device": cfg.device, "tau_std": list(gvf.tau_std),
+                                          "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed})
+    evaluate_predictions(c, pdir)
+    return pdir
 
 
 _POLICY = {"gvf_bcq": ("checkpoint", "GVF-BCQ"), "e2e_bcq": ("checkpoint", "E2E-BCQ"),
@@ -236,6 +258,12 @@ def run_pipeline(cfg) -> Path:
                     else "train: E2E-BCQ on pixels") + f" (seed {seed})")
             policies[algo, seed] = _train(cfg, out, ds, algo, seed)
     times["train"] = time.time() - t
+    if cfg.check_predictions and "gvf_bcq" in cfg.methods:
+        t = time.time()
+        _stage("check: the GVF predictions against the simulator's truth")
+        for seed in train_seeds(cfg):
+            _check_predictions(cfg, out, policies["gvf_bcq", seed], seed)
+        times["check_predictions"] = time.time() - t
     t = time.time()
     _stage("evaluate: " + ", ".join(cfg.methods))
     rows = _evaluate(cfg, out, policies)

@@ -140,3 +140,23 @@ def test_train_seeds_must_not_repeat(cfg):
     cfg.train_seeds = [1, 1]
     with pytest.raises(ValueError, match="repeats a seed"):
         pipeline.train_seeds(cfg)
+
+
+def test_prediction_check_of_each_seed_gets_the_trained_tau(cfg, monkeypatch):
+    import gvfrl.evaluation.predictions as pred_mod
+    calls = []
+
+    def fake(c, out_dir):
+        calls.append(c)
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "metrics.json").write_text("{}")
+    monkeypatch.setattr(pred_mod, "evaluate_predictions", fake)
+    cfg.train_seeds = [0, 4]
+    cfg.train_overrides = ["algo.gvf.tau_std=[0.2,0.05]", "algo.gvf.scale_cumulant=false"]
+    out = Path(cfg.out)
+    for seed in (0, 4, 4):  # the second call for seed 4 finds it done
+        pipeline._check_predictions(cfg, out, out / f"train/seed{seed}/policy.pt", seed)
+    assert [(Path(c.out_dir).relative_to(out).as_posix(), c.seed) for c in calls] == [
+        ("predictions/seed0", 0), ("predictions/seed4", 4)]
+    assert list(calls[0].tau_std) == [0.2, 0.05] and calls[0].scale_cumulant is False
+    assert calls[1].predictor == str(out / "train/seed4/policy.pt")
