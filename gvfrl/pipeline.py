@@ -221,6 +221,8 @@ def _combine(out: Path, rows: list[dict]) -> Path:
         report = write_report(comb, rows_first, title=f"gvfrl pipeline ({out.name}): closed-loop evaluation, "
                                                       f"training seed {first} (all seeds: seeds.md)")
         (out / "results.md").write_text(text + "\n\n" + report.read_text())
+        from .evaluation.seed_curves import plot_seed_curves
+        plot_seed_curves(out, comb)
     else:
         report = write_report(comb, rows, title=f"gvfrl pipeline ({out.name}): closed-loop evaluation")
         shutil.copy(report, out / "results.md")

@@ -119,3 +119,17 @@ def test_torcs_findings_from_the_last_evaluation_of_each_seed():
     alpha = next(l for l in text.splitlines() if "| mean_abs_alpha |" in l)
     assert "| -0.190 [" in alpha and "**holds**" in alpha
     assert "myopic" not in text  # no ablation runs: no ablation rows
+
+
+def test_seed_curves_average_the_seeds(tmp_path):
+    from gvfrl.evaluation.seed_curves import plot_seed_curves, seed_scalars
+    for seed, scale in ((0, 1.0), (1, 3.0)):
+        for learner, names in (("gvf", ("loss_gvf", "rho_bar", "td_error_alpha@0")), ("bcq", ("loss_actor",))):
+            d = tmp_path / "train" / f"seed{seed}" / learner / learner / "scalars"
+            d.mkdir(parents=True)
+            for n in names:
+                (d / f"{n}.csv").write_text("".join(f"{s},{scale * s}\n" for s in (10, 20, 30)))
+    runs = seed_scalars(tmp_path / "train", "gvf")
+    assert len(runs) == 2 and list(runs[1]["rho_bar"][1]) == [30.0, 60.0, 90.0]
+    written = plot_seed_curves(tmp_path, tmp_path / "fig")
+    assert sorted(p.name for p in written) == ["bcq_curves.png", "gvf_curves.png"]
