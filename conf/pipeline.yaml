@@ -29,6 +29,13 @@ eval_seconds: 90.0
 methods: [gvf_bcq, mpc, pure_pursuit]
 workers: 2
 progress: true
+notice: >-
+  At this demo scale (5.6 min of data, 4,000 + 4,000 updates) GVF-BCQ does not yet drive the
+  test road reliably: over 10 training seeds on one demo dataset it completed 0 of 20 runs
+  (rectangle_round, 0.4 m/s, CCW and CW, 90 s; median emergency stop at 19.5 s), because its
+  road-angle predictions do not generalize beyond the few minutes of data it saw
+  (docs/results/demo_seeds). The larger runs are in docs/results.md
+  (python -m gvfrl.pipeline +experiment=results).
 
 hydra:
   run:

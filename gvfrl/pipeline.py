@@ -63,6 +63,9 @@ class PipelineConfig:
     keep_freed_memory: bool = False
     # where training and the learned policies' evaluation run: auto | cpu | cuda | cuda:N
     device: str = "auto"
+    # what is known about this configuration's results (measured elsewhere, with its source),
+    # printed after the run and put at the top of results.md; "" = nothing
+    notice: str = ""
 
 
 def _register():
@@ -273,7 +276,11 @@ def run_pipeline(cfg) -> Path:
     times["evaluate"] = time.time() - t
     times["total"] = time.time() - t0
     (out / "pipeline_times.json").write_text(json.dumps(times, indent=2))
+    if cfg.notice:
+        results.write_text(f"> **Note.** {cfg.notice.strip()}\n\n" + results.read_text())
     print("\n" + results.read_text())
+    if cfg.notice:
+        print(f"NOTE: {cfg.notice.strip()}\n")
     print(f"gvfrl.pipeline: done in {times['total'] / 60:.1f} min; results in {results}; "
           f"figures under {out}")
     return results

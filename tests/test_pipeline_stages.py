@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture()
 def cfg(tmp_path):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        c = compose("pipeline", overrides=[f"out={tmp_path / 'demo'}", "train_roads=[circle,kidney]",
+        c = compose("pipeline", overrides=[f"out={tmp_path / 'demo'}", "train_roads=[circle,kidney]", "notice=''",
                                            "seconds_per_bag=12.5", "train_overrides=['algo.gvf.total_updates=7']"])
         yield c
 
@@ -132,8 +132,11 @@ def test_several_training_seeds_share_one_dataset_and_report_intervals(cfg, monk
     # GVF-BCQ 2.5 / 2.9 against E2E-BCQ 2.0 / 2.4: the difference is 0.5 whatever the resample
     assert "| GVF-BCQ minus E2E-BCQ, reward per second (all test runs) |" in text
     assert "0.500 [0.500, 0.500]" in text or "0.500 [0.100, 0.900]" in text
+    assert "**Note.**" not in text  # the test config has no notice
+    cfg.notice = "measured: 3 of 10 seeds (docs/results/x)"
     pipeline.run_pipeline(cfg)  # everything done: nothing runs again
     assert len(train.calls) == 4 and len(evals) == 5
+    assert results.read_text().startswith("> **Note.** measured: 3 of 10 seeds (docs/results/x)\n\n# gvfrl")
 
 
 def test_train_seeds_must_not_repeat(cfg):

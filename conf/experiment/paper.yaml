@@ -12,3 +12,4 @@ eval_speeds: [0.25, 0.4]
 eval_directions: [ccw, cw]
 eval_seconds: 300.0
 keep_freed_memory: true  # gvfrl.malloc: faster updates with the paper-sized networks
+notice: ""

@@ -32,3 +32,4 @@ eval_directions: [ccw, cw]
 eval_seconds: 300.0
 methods: [gvf_bcq, e2e_bcq, mpc, mpc_ideal, pure_pursuit]
 check_predictions: true        # the prediction check of each GVF-BCQ predictor
+notice: ""                     # the demo's notice does not apply here
