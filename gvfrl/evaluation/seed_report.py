@@ -62,6 +62,20 @@ def _summary_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _stops_table(rows: list[dict]) -> str:
+    """Emergency stops / runs per road and method (all speeds, directions and seeds)."""
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    roads = list(dict.fromkeys(r["road"] for r in rows))
+    lines = ["| Road | " + " | ".join(methods) + " |", "|---|" + "---:|" * len(methods)]
+    for road in roads:
+        cells = []
+        for m in methods:
+            rs = [r for r in rows if r["road"] == road and r["method"] == m]
+            cells.append(f"{sum(bool(r['left_lane']) for r in rs)} / {len(rs)}" if rs else "-")
+        lines.append(f"| {road} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def findings(rows: list[dict]) -> list[dict]:
     """The paper's Jackal findings measured on ``rows`` (only those whose methods are present).
 
@@ -136,6 +150,8 @@ def seed_report(rows: list[dict], title: str = "Closed-loop evaluation over trai
         "Near out of lane = fraction of steps with |alpha| > 0.75; emergency stop = |alpha| > 1.",
         "## Per method",
         _summary_table(rows),
+        "## Emergency stops per road (stops / runs)",
+        _stops_table(rows),
         "## The paper's findings",
         "Verdict: *holds* if the 95% interval lies on the paper's side of zero, *does not hold* if "
         "it lies on the other side, *not settled* if it contains zero.",
