@@ -69,9 +69,9 @@ def evaluate_policy(policy: Path, edir: Path, seed: int, grid: list[str] = DEMO_
     return runs
 
 
-def run_seed(seed: int, dataset: Path, out: Path) -> dict:
+def run_seed(seed: int, dataset: Path, out: Path, extra: list[str] = ()) -> dict:
     tdir, edir = out / f"seed{seed}" / "train", out / f"seed{seed}" / "eval"
-    runs = evaluate_policy(train_seed(seed, dataset, tdir), edir, seed)
+    runs = evaluate_policy(train_seed(seed, dataset, tdir, extra), edir, seed)
     rec = {"seed": seed, "runs": runs, "both_completed": all(x["completed"] for x in runs)}
     print(json.dumps(rec), flush=True)
     return rec
@@ -83,6 +83,8 @@ def main() -> None:
     parser.add_argument("--seeds", default="0-9", help="a-b or a comma list")
     parser.add_argument("--out", default="outputs/demo_seeds")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--extra", nargs="*", default=[],
+                        help="train overrides after the demo's, e.g. 'algo.gvf.augment=[flip,shift]'")
     args = parser.parse_args()
     if "-" in args.seeds:
         a, b = args.seeds.split("-")
@@ -92,11 +94,11 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(args.jobs) as pool:
-        recs = list(pool.map(lambda s: run_seed(s, Path(args.dataset).resolve(), out.resolve()), seeds))
+        recs = list(pool.map(lambda s: run_seed(s, Path(args.dataset).resolve(), out.resolve(), args.extra), seeds))
     summary = {"seeds": len(recs), "both_directions_completed": sum(r["both_completed"] for r in recs),
                "runs_completed": sum(x["completed"] for r in recs for x in r["runs"]),
                "runs": sum(len(r["runs"]) for r in recs), "dataset": str(args.dataset),
-               "train_overrides": demo_train_overrides(), "per_seed": recs}
+               "train_overrides": demo_train_overrides() + list(args.extra), "per_seed": recs}
     (out / "demo_seeds.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps({k: v for k, v in summary.items() if k != "per_seed"}), flush=True)
 
