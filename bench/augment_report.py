@@ -133,6 +133,7 @@ def _plot(metrics: dict, variants: list[str], groups: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, len(shown_groups), figsize=(4.2 * len(shown_groups), 4.0), sharey=True)
     axes = np.atleast_1d(axes)
     x = np.arange(len(names))
+    top = 0.0
     for ax, g in zip(axes, shown_groups):
         for i, v in enumerate(variants):
             seeds = sorted(s for (vv, s) in metrics if vv == v)
@@ -140,15 +141,17 @@ def _plot(metrics: dict, variants: list[str], groups: dict, path: Path) -> None:
                 continue
             ivs = [t_interval([metrics[v, s][g, p][0] for s in seeds]) for p in names]
             m = np.array([iv.mean for iv in ivs])
+            top = max(top, float(m.max()))
             err = np.array([[iv.mean - iv.lo, iv.hi - iv.mean] for iv in ivs]).T
             err = np.nan_to_num(err)
             ax.errorbar(x + (i - 1.5) * 0.12, m, yerr=err, fmt="o-", ms=3, capsize=2, label=v.replace("_", " + "))
         ax.set_xticks(x, names, rotation=60, fontsize=8)
         ax.set_title(g, fontsize=10)
         ax.grid(alpha=0.3)
+    axes[0].set_ylim(0.0, 1.6 * top)  # wide 3-seed t-intervals would flatten the means
     axes[0].set_ylabel("MAE against the Monte Carlo truth")
     axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    fig.suptitle("GVF prediction error per horizon, mean over seeds with 95% t-intervals", fontsize=11)
+    fig.suptitle("GVF prediction error per horizon: mean over seeds, 95% t-intervals (clipped at the top)", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
