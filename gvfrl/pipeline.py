@@ -63,6 +63,9 @@ class PipelineConfig:
     keep_freed_memory: bool = False
     # where training and the learned policies' evaluation run: auto | cpu | cuda | cuda:N
     device: str = "auto"
+    # only write the report of the evaluations already done (nothing is collected, trained or
+    # evaluated); results.md lists what has not run yet
+    report_only: bool = False
     # what is known about this configuration's results (measured elsewhere, with its source),
     # printed after the run and put at the top of results.md; "" = nothing
     notice: str = ""
@@ -174,31 +177,63 @@ _POLICY = {"gvf_bcq": ("checkpoint", "GVF-BCQ"), "e2e_bcq": ("checkpoint", "E2E-
 LEARNED = ("gvf_bcq", "e2e_bcq")
 
 
+def _evaluations(cfg, out: Path) -> list[tuple[str, int | None, Path]]:
+    """(method, training seed or None, evaluation folder) of every evaluation the config asks
+    for: a learned method once per training seed, a controller once."""
+    jobs = []
+    for method in cfg.methods:
+        if method not in _POLICY:
+            raise ValueError(f"pipeline.methods: unknown method {method!r} (known: {list(_POLICY)})")
+        for seed in (train_seeds(cfg) if method in LEARNED else [None]):
+            edir = out / "eval" / method
+            jobs.append((method, seed, edir if seed is None else _seed_dir(cfg, edir, seed)))
+    return jobs
+
+
+def _read_rows(edir: Path, seed: int | None) -> list[dict]:
+    from .evaluation.outputs import read_summary_csv
+    return [{**r, "train_seed": seed} for r in read_summary_csv(edir / "summary.csv")]
+
+
 def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
     """Evaluate every method; a learned one once per training seed (with that seed), a
     controller once (with ``cfg.seed``). Each row carries its ``train_seed`` (None for the
     controllers)."""
-    from .evaluation.outputs import read_summary_csv
     from .evaluation import evaluate
     rows = []
-    for method in cfg.methods:
-        if method not in _POLICY:
-            raise ValueError(f"pipeline.methods: unknown method {method!r} (known: {list(_POLICY)})")
+    for method, seed, edir in _evaluations(cfg, out):
         group, label = _POLICY[method]
-        for seed in (train_seeds(cfg) if method in LEARNED else [None]):
-            edir = out / "eval" / method
-            edir = edir if seed is None else _seed_dir(cfg, edir, seed)
-            if not (edir / "summary.csv").exists():
-                values = {"policy.label": label, "out_dir": edir, "grid.roads": list(cfg.eval_roads),
-                          "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
-                          "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
-                          "seed": cfg.seed if seed is None else seed, "workers": cfg.workers,
-                          "progress": cfg.progress}
-                if group == "checkpoint":
-                    values.update({"policy.path": policies[method, seed], "policy.device": cfg.device})
-                evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)
-            rows += [{**r, "train_seed": seed} for r in read_summary_csv(edir / "summary.csv")]
+        if not (edir / "summary.csv").exists():
+            values = {"policy.label": label, "out_dir": edir, "grid.roads": list(cfg.eval_roads),
+                      "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
+                      "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
+                      "seed": cfg.seed if seed is None else seed, "workers": cfg.workers,
+                      "progress": cfg.progress}
+            if group == "checkpoint":
+                values.update({"policy.path": policies[method, seed], "policy.device": cfg.device})
+            evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)
+        rows += _read_rows(edir, seed)
     return rows
+
+
+def report_existing(cfg) -> Path:
+    """``report_only=true``: the report of the evaluations already on disk, without collecting,
+    training or evaluating anything; results.md lists the ones not run yet."""
+    out = Path(cfg.out)
+    rows, missing = [], []
+    for method, seed, edir in _evaluations(cfg, out):
+        if (edir / "summary.csv").exists():
+            rows += _read_rows(edir, seed)
+        else:
+            missing.append(f"{method}" + ("" if seed is None else f" (training seed {seed})"))
+    if not rows:
+        raise SystemExit(f"gvfrl.pipeline: report_only: no evaluation under {out / 'eval'} yet")
+    results = _combine(out, rows)
+    if missing:
+        results.write_text(results.read_text() + "\n## Not run yet\n\n" +
+                           "".join(f"- {m}\n" for m in missing))
+    print(results.read_text())
+    return results
 
 
 def _combine(out: Path, rows: list[dict]) -> Path:
@@ -235,6 +270,8 @@ def _combine(out: Path, rows: list[dict]) -> Path:
 
 
 def run_pipeline(cfg) -> Path:
+    if cfg.report_only:
+        return report_existing(cfg)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()

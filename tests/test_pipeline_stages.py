@@ -163,3 +163,24 @@ def test_prediction_check_of_each_seed_gets_the_trained_tau(cfg, monkeypatch):
         ("predictions/seed0", 0), ("predictions/seed4", 4)]
     assert list(calls[0].tau_std) == [0.2, 0.05] and calls[0].scale_cumulant is False
     assert calls[1].predictor == str(out / "train/seed4/policy.pt")
+
+
+def test_report_only_reports_what_exists_and_lists_the_rest(cfg, monkeypatch):
+    from gvfrl.evaluation.outputs import SUMMARY_COLUMNS, write_summary_csv
+    monkeypatch.setattr("gvfrl.evaluation.plots.plot_evaluation", lambda *a, **k: [])
+    cfg.train_seeds = [0, 1]
+    cfg.methods = ["gvf_bcq", "e2e_bcq"]
+    cfg.report_only = True
+    out = Path(cfg.out)
+    with pytest.raises(SystemExit, match="no evaluation"):
+        pipeline.run_pipeline(cfg)
+    for method, seed, label in (("gvf_bcq", 0, "GVF-BCQ"), ("gvf_bcq", 1, "GVF-BCQ"), ("e2e_bcq", 0, "E2E-BCQ")):
+        row = {k: 0.0 for k in SUMMARY_COLUMNS}
+        row.update(run="r", experiment=f"{label}-0.4-CCW", method=label, road="oval", base_road="oval",
+                   damaged=False, direction="ccw", max_speed=0.4, seed=1, reward_per_s=1.0 + seed,
+                   left_lane=False, steps=10, duration_s=300.0)
+        write_summary_csv(out / "eval" / method / f"seed{seed}" / "summary.csv", [row])
+    text = pipeline.run_pipeline(cfg).read_text()
+    assert "training seeds [0, 1]" in text
+    assert text.endswith("## Not run yet\n\n- e2e_bcq (training seed 1)\n")
+    assert not (out / "bags").exists() and not (out / "train").exists()  # nothing else ran
