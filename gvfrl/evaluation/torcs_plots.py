@@ -176,7 +176,7 @@ def final_table(runs_by_name: dict, roads: list[str]) -> str:
 
 #: (agent a, agent b, metric, expected sign of a - b, the paper's claim) for findings_table
 TORCS_FINDINGS = (
-    ("gvf_ddpg", "ddpg_image", "episode_length", +1, "GVF-DDPG learns to drive; DDPG-Image is unstable (Figs. 24)"),
+    ("gvf_ddpg", "ddpg_image", "episode_length", +1, "GVF-DDPG learns to drive; DDPG-Image is unstable (Fig. 24)"),
     ("gvf_ddpg", "ddpg_image", "mean_abs_alpha", -1, "GVF-DDPG keeps the lane centre better (Fig. 25)"),
     ("gvf_ddpg", "gvf_ddpg_myopic", "mean_abs_alpha", -1, "multi-horizon beats myopic (gamma = 0) predictions"),
     ("gvf_ddpg", "gvf_ddpg_myopic", "mean_abs_beta", -1, "multi-horizon beats myopic on road angle (Fig. 26)"),
