@@ -256,6 +256,11 @@ def test_every_algo_file_and_launcher_composes():
             assert cfg.hydra.launcher._target_.endswith("joblib_launcher.JoblibLauncher")
             assert set(cfg.hydra.sweeper.params.algo.split(",")) == set(ALGOS)
             assert cfg.env.world == "torcs"
+        cfg = compose("train", overrides=["+experiment=torcs_results"], return_hydra_config=True)
+        assert set(cfg.hydra.sweeper.params.algo.split(",")) == {"gvf_ddpg", "ddpg_image", "ddpg_lowdim"}
+        assert cfg.hydra.sweeper.params.seed == "0,1,2" and cfg.hydra.launcher.n_jobs == 2
+        assert (cfg.algo.num_envs, cfg.algo.frames_per_batch, cfg.algo.updates_per_frame) == (8, 8, 1)
+        check_algo_config(cfg.algo)
     with pytest.raises(ValueError, match="algo.agent = 'dqn'"):
         check_algo_config(tiny_algo(agent="dqn"))
     with pytest.raises(ValueError, match="algo.warmup"):

@@ -141,4 +141,7 @@ def test_keep_freed_memory_is_a_config_switch_on_at_the_paper_scale():
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         assert compose("pipeline").keep_freed_memory is False  # the demo: light networks
         assert compose("pipeline", overrides=["+experiment=paper"]).keep_freed_memory is True
+        res = compose("pipeline", overrides=["+experiment=results"])
+        assert list(res.train_seeds) == [0, 1, 2] and res.check_predictions and res.notice == ""
+        assert compose("pipeline").notice.startswith("At this demo scale")
         assert compose("train", overrides=["+experiment=torcs_paper"]).keep_freed_memory is True
