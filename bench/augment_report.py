@@ -3,7 +3,7 @@
 Reads ``<out>/<variant>/seed<k>/{predictions/states.csv, eval_demo/summary.csv,
 eval_test/summary.csv}`` (whatever exists) and writes into the report folder:
 
-* ``README.md``: per road group and prediction, the MAE and correlation with the Monte Carlo
+* ``report.md``: per road group and prediction, the MAE and correlation with the Monte Carlo
   truth, mean over seeds with a 95% t-interval, and the paired difference to flip only (same
   seed, same data, the same states); the training-to-test gap; closed-loop emergency stops and
   reward per second on the demo and test grids (two-level bootstrap intervals);
@@ -179,7 +179,7 @@ def write_report(out: Path, report_dir: Path, variants: list[str], groups: dict)
              *_closed_loop_table(demo, variants), "",
              "## Closed loop: the test grid (3 test roads + 3 damaged, 0.4 and 0.25 m/s, CCW + CW, 300 s)", "",
              *_closed_loop_table(test, variants), ""]
-    path = report_dir / "README.md"
+    path = report_dir / "report.md"
     path.write_text("\n".join(lines))
     print(path.read_text())
     return path

@@ -40,8 +40,8 @@ GROUPS = {"seen roads": ["circle", "kidney", "serpent"], "unseen training roads"
 
 
 def extra_overrides(variant: str) -> list[str]:
-    """The flip-only variant is the default config (no override), so its runs equal demo_seeds'."""
-    return [] if variant == "flip" else [f"algo.gvf.augment=[{','.join(VARIANTS[variant])}]"]
+    """The variant's augmentations, after the demo's overrides (which now hold the demo's own)."""
+    return [f"algo.gvf.augment=[{','.join(VARIANTS[variant])}]"]
 
 
 def check_predictions(tdir: Path, pdir: Path) -> Path:

@@ -17,6 +17,7 @@ train_overrides:                # demo scale of conf/algo/gvf_bcq.yaml (paper si
   - algo.gvf.total_updates=4000
   - algo.gvf.batch_size=64
   - algo.gvf.light=true
+  - algo.gvf.augment=[flip,shift,photometric]   # not the paper's flip alone: docs/results/augment_seeds
   - algo.gvf.checkpoint_every=1000
   - algo.gvf.log_every=50
   - algo.bcq.total_updates=4000
