@@ -226,9 +226,9 @@ def test_app_end_to_end_tiny(tmp_path):
     _tiny_predictor(tmp_path / "predictor.pt")
     cfg = _compose([f"predictor={tmp_path / 'predictor.pt'}", "states.roads=[kidney,oval-D]",
                     "states.directions=[ccw]", "states.duration_s=5", "states.warmup_s=1",
-                    "n_rollouts=4", "truncation_tol=0.05", "progress=false"])
+                    "n_rollouts=4", "truncation_tol=0.05", "progress=false", "device=auto"])
     out = tmp_path / "out"
-    result = evaluate_predictions(cfg, out)
+    result = evaluate_predictions(cfg, out)  # device=auto (the pipeline's default) resolves
     for name in ("states.csv", "metrics.csv", "metrics.json", "scatter.png",
                  "lap_kidney_ccw.png", "lap_oval-D_ccw.png"):
         assert (out / name).stat().st_size > 0, name

@@ -73,7 +73,7 @@ class EvaluatePredictionsConfig:
         plot_laps: laps drawn along the lap (``<road>_<direction>``); None = the first lap
             of each road group (train, test, test-D). ``scatter.png`` has every state.
         progress: show a tqdm bar over the laps.
-        device: torch device of the predictor.
+        device: torch device of the predictor: auto | cpu | cuda | cuda:N.
         max_batch: rollouts simulated at once.
     """
 

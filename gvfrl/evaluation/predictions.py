@@ -277,7 +277,8 @@ def evaluate_predictions(cfg, out_dir) -> dict:
         if bad:
             raise ValueError(f"plot_laps: {bad} not among the laps {lap_names}")
     tau = LastActionGaussian(list(cfg.tau_std))
-    predictor = load_predictor(cfg.predictor, cfg.device)
+    from ..training.device import resolve_device
+    predictor = load_predictor(cfg.predictor, resolve_device(cfg.device, "device"))
     names = predictor.names()
     t0 = time.perf_counter()
     laps = [_evaluate_lap(cfg, predictor, tau, road, direction)
