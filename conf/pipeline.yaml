@@ -31,12 +31,11 @@ methods: [gvf_bcq, mpc, pure_pursuit]
 workers: 2
 progress: true
 notice: >-
-  At this demo scale (5.6 min of data, 4,000 + 4,000 updates) GVF-BCQ does not yet drive the
-  test road reliably: over 10 training seeds on one demo dataset it completed 0 of 20 runs
-  (rectangle_round, 0.4 m/s, CCW and CW, 90 s; median emergency stop at 19.5 s), because its
-  road-angle predictions do not generalize beyond the few minutes of data it saw
-  (docs/results/demo_seeds). The larger runs are in docs/results.md
-  (python -m gvfrl.pipeline +experiment=results).
+  At this demo scale (5.6 min of data, 4,000 + 4,000 updates) GVF-BCQ completed the rounded
+  rectangle in both directions for 7 of 10 training seeds on one demo dataset (15 of 20 runs,
+  0.4 m/s, 90 s), with flip + shift + photometric augmentation (0 of 10 with the paper's flip
+  alone); docs/results/demo_seeds. Its road-angle predictions barely generalize at this scale;
+  the larger runs are in docs/results.md (python -m gvfrl.pipeline +experiment=results).
 
 hydra:
   run:
