@@ -90,7 +90,7 @@ def _prediction_tables(metrics: dict, variants: list[str], groups: dict) -> list
 
 def _gap_table(metrics: dict, variants: list[str], train_group: str, test_groups: list[str]) -> list[str]:
     """Mean MAE over the shown predictions: test group minus the roads the data came from."""
-    lines = [f"| variant | seeds | " + " | ".join(f"{g} minus {train_group}" for g in test_groups) + " |",
+    lines = ["| variant | seeds | " + " | ".join(f"{g} minus {train_group}" for g in test_groups) + " |",
              "|---|---:|" + "---:|" * len(test_groups)]
     for v in variants:
         seeds = sorted(s for (vv, s) in metrics if vv == v)

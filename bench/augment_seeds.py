@@ -18,7 +18,6 @@ MAE and correlation over seeds with a 95% t-interval, and the paired difference 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from concurrent.futures import ThreadPoolExecutor
