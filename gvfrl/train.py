@@ -119,7 +119,7 @@ def run_offline(cfg, out: Path) -> dict:
         if not (_done(gdir) and gvf.step >= gvf.total):  # a finished stage is not redone
             seconds = _train(gvf, cfg)
             hist = gvf.history[-min(len(gvf.history), 100):]
-            _mark_done(gdir, {"updates": gvf.step, "seconds": seconds,
+            _mark_done(gdir, {"updates": gvf.step, "seconds": seconds, **gvf.data_read(),
                               "final": {k: sum(float(h[k]) for h in hist) / max(len(hist), 1)
                                         for k in (hist[0] if hist else {})}})
         summary["gvf"] = json.loads((gdir / "DONE").read_text())

@@ -163,3 +163,38 @@ def test_config_validation():
     assert dataclasses.asdict(GVFTrainConfig())["gammas"] == (0.0, 0.5, 0.9, 0.95)
     paper = GVFTrainConfig()
     assert (paper.capacity, paper.warmup, paper.batch_size, paper.lr_gvf) == (500_000, 100_000, 128, 1e-4)
+
+
+def test_data_passes_reads_every_transition_once(dataset):
+    """data_passes=1 pushes one whole pass (flipped copies included) within the run, where the
+    default one push per update reads only the warm-up plus one item per update."""
+    n_items = 2 * int((~dataset.get("done").as_subclass(torch.Tensor)[:-1]).sum())  # the last row starts none
+    short = GVFTrainer.offline(config(total_updates=10, push_per_update=1, capacity=512), dataset)
+    short.train()
+    assert short.pushed < n_items and short.data_read()["data_passes_read"] < 1
+    full = GVFTrainer.offline(config(total_updates=10, push_per_update=1, data_passes=1.0, capacity=512), dataset)
+    assert full.push_rate == pytest.approx((n_items - 48) / 9)  # read before the 10th update
+    full.train()
+    stored = set(full.replay.stored()["vindex"].tolist())
+    assert len(stored) == n_items == full.feeder.n_items  # every transition and its mirror, none twice
+    assert full.pushed - n_items < 8 and full.data_read()["data_passes_read"] == pytest.approx(full.pushed / n_items)
+
+
+def test_data_passes_fractional_rate_and_errors(dataset):
+    trainer = GVFTrainer.offline(config(total_updates=40, push_per_update=1, data_passes=1.5, capacity=512), dataset)
+    rate = trainer.push_rate
+    assert rate != int(rate)  # a fraction of a transition per update
+    for _ in range(7):
+        trainer.train_step()
+    # the buffer holds warmup + floor(steps * rate) items, rounded up to whole chunks of 8
+    target = 48 + int(6 * rate)
+    assert target <= trainer.pushed < target + 8
+    with pytest.raises(ValueError, match="push_per_update must stay 1"):
+        config(data_passes=1.0, push_per_update=2)
+    with pytest.raises(ValueError, match="data_passes"):
+        config(data_passes=-1.0)
+    cfg = config(data_passes=1.0, push_per_update=1)
+    pred, disc = make_gvf_predictor(H, W, 8, light=True), make_behavior_discriminator(H, W, light=True)
+    with pytest.raises(ValueError, match="no fixed size"):
+        GVFTrainer(cfg, replay=TransitionReplay(64), feeder=OnlineFeeder(lambda: iter(())), predictor=pred,
+                   discriminator=disc)

@@ -61,6 +61,8 @@ class OfflineFeeder:
         if self.n_transitions == 0:
             raise ValueError("OfflineFeeder: the dataset holds no transition (every row has done=True)")
         self.seed, self.flip, self.chunk_size, self.cycle = int(seed), bool(flip), int(chunk_size), bool(cycle)
+        #: items of one pass over the data (transitions, twice with the flip)
+        self.n_items = self.n_transitions * (2 if self.flip else 1)
         self.epoch = 0
         self.position = 0
         self._order = self._make_order(0)

@@ -3,8 +3,9 @@
 One training step (:meth:`GVFTrainer.update`):
 
 1. feed: push transitions from the feeder into the replay buffer until it holds
-   ``warmup + step * push_per_update`` pushed items (rho computed at write time by the
-   discriminator as it is then);
+   ``warmup + floor(step * push_rate)`` pushed items (rho computed at write time by the
+   discriminator as it is then); ``push_rate`` is ``push_per_update``, or the rate that reads
+   ``data_passes`` passes over the data in ``total_updates`` updates;
 2. the GVF learner's update (:class:`gvfrl.gvf.learner.GVFLearner`): the GVF update on a batch
    drawn proportionally to rho (``correction="resampling"``, the paper; the batch carries the
    buffer's mean rho) or a uniform batch for "weighting" / "none", then the discriminator
@@ -41,7 +42,7 @@ from .feeders import OfflineFeeder
 from .learner import GVFLearner, GVFLearnerConfig
 from .policies import LastActionGaussian, UniformBox
 
-__all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
+__all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam", "push_rate"]
 
 
 @dataclass
@@ -56,7 +57,16 @@ class GVFTrainConfig(GVFLearnerConfig):
         total_updates: training steps [paper: 5M GVF updates].
         flip: mirrored copies of every transition [paper].
         push_per_update: transitions pushed per update after warmup [choice: 1, reading
-            the data in step with the updates as in Algorithm 2].
+            the data in step with the updates as in Algorithm 2]. At the paper's scale (5M
+            updates, ~3M transitions with the flip) 1 reads the data about 1.7 times; at a
+            small update budget it reads only part of them (10k updates after a 5k warm-up
+            read 15k of 36k transitions), hence ``data_passes``.
+        data_passes: passes over the data (every transition, flipped copies included) the
+            run reads: the push rate becomes ``(data_passes * n - warmup) / (total_updates - 1)``
+            transitions per update (``n`` = the feeder's transitions; read before the last
+            update), a fraction allowed
+            [choice; 0 = off, ``push_per_update`` as given]. The rate follows
+            ``total_updates``, so extending a resumed run spreads the rest over the new total.
         push_chunk: transitions per push (rho computed per chunk) [choice].
         cycle_data: start a new pass over the data when exhausted [choice].
         refresh_every: recompute all stored rho every this many updates, 0 = never [paper: 0].
@@ -79,6 +89,7 @@ class GVFTrainConfig(GVFLearnerConfig):
     total_updates: int = 5_000_000
     flip: bool = True
     push_per_update: int = 1
+    data_passes: float = 0.0
     push_chunk: int = 128
     cycle_data: bool = True
     refresh_every: int = 0
@@ -98,6 +109,7 @@ class GVFTrainConfig(GVFLearnerConfig):
             "lr_behavior": self.lr_behavior > 0,
             "total_updates": self.total_updates >= 0,
             "push_per_update": self.push_per_update >= 0,
+            "data_passes": self.data_passes >= 0,
             "push_chunk": self.push_chunk >= 1,
             "refresh_every": self.refresh_every >= 0,
             "log_every": self.log_every >= 1,
@@ -113,8 +125,29 @@ class GVFTrainConfig(GVFLearnerConfig):
         if wants_flip and not self.flip:
             raise ValueError("GVFTrainConfig.augment lists 'flip' but flip is false: the flip is one setting "
                              "(augment=[flip, ...] means flip=true)")
+        if self.data_passes and self.push_per_update != 1:
+            raise ValueError(f"GVFTrainConfig: data_passes={self.data_passes} sets the push rate, so push_per_update "
+                             f"must stay 1 (got {self.push_per_update}); set one of the two")
         if self.correction not in ("resampling", "weighting", "none"):
             raise ValueError(f"GVFTrainConfig.correction must be resampling/weighting/none, got {self.correction!r}")
+
+
+def push_rate(config: GVFTrainConfig, feeder) -> float:
+    """Transitions pushed per update after the warm-up: ``config.push_per_update``, or with
+    ``config.data_passes`` the rate that reads that many passes over the feeder's data
+    (``feeder.n_items``) in ``config.total_updates`` updates (0 when the warm-up alone reads
+    them, or when there is no update)."""
+    if not config.data_passes:
+        return float(config.push_per_update)
+    n_items = getattr(feeder, "n_items", None)
+    if n_items is None:
+        raise ValueError(f"GVFTrainConfig.data_passes={config.data_passes}: the feeder "
+                         f"({type(feeder).__name__}) has no fixed size (n_items); use push_per_update")
+    if config.total_updates <= 0:
+        return 0.0
+    # the buffer holds warmup + rate * step items before update step + 1: the pass is complete
+    # before the last update
+    return max(0.0, (config.data_passes * n_items - config.warmup) / max(config.total_updates - 1, 1))
 
 
 class GVFTrainer(RunLoop):
@@ -173,6 +206,7 @@ class GVFTrainer(RunLoop):
         self._learn = compile_step(self._eager_learn if not self.compiled else self._graph_learn,
                                    compile=compile, cudagraphs=cudagraphs, device=self.device, where="GVFTrainer")
         self.pushed = 0
+        self.push_rate = push_rate(config, feeder)
         self.history: list[dict] = []
         from ..data.augment import split_augmentations
         self.augmentations = split_augmentations(config.augment, "GVFTrainConfig.augment")[1]
@@ -238,7 +272,7 @@ class GVFTrainer(RunLoop):
 
     # ------------------------------------------------------------- feeding
     def _feed(self) -> None:
-        target = self.config.warmup + self.step * self.config.push_per_update
+        target = self.config.warmup + int(self.step * self.push_rate)
         while self.pushed < target:
             chunk = self.feeder.next_chunk()
             if chunk is None:
@@ -250,6 +284,15 @@ class GVFTrainer(RunLoop):
                 f"GVFTrainer: the feeder is exhausted with {len(self.replay)} transitions in the buffer "
                 f"(warmup {self.config.warmup}); not enough data to train"
             )
+
+    def data_read(self) -> dict:
+        """How much of the data the run has read: ``pushed`` transitions, the ``push_rate`` per
+        update and, for a feeder of fixed size, ``data_passes_read`` (pushed / one pass)."""
+        out = {"pushed": int(self.pushed), "push_rate": float(self.push_rate)}
+        n_items = getattr(self.feeder, "n_items", None)
+        if n_items:
+            out["data_passes_read"] = self.pushed / n_items
+        return out
 
     # ------------------------------------------------------------- updates
     def _eager_learn(self, gvf_batch, behavior_batch):
