@@ -14,6 +14,7 @@ train_overrides:
   - algo.gvf.total_updates=10000
   - algo.gvf.batch_size=64
   - algo.gvf.light=true
+  - algo.gvf.data_passes=1.7       # the paper's ratio (5.1M pushes / ~2.9M transitions); push_per_update=1 would read 42%
   - algo.gvf.checkpoint_every=2500
   - algo.gvf.log_every=100
   - algo.bcq.total_updates=10000
