@@ -115,6 +115,11 @@ def run_offline(cfg, out: Path) -> dict:
     if name in ("gvf", "gvf_bcq"):
         gdir = out / "gvf"
         gvf = make_gvf_trainer(cfg, ds, gdir)
+        planned = gvf.planned_passes()
+        if planned is not None and planned < 1:
+            print(f"gvfrl.train: note: this GVF run reads only {planned:.0%} of the dataset's transitions "
+                  f"(warmup {gvf.config.warmup} + {gvf.total} updates x {gvf.push_rate:g} per update); "
+                  "algo.gvf.data_passes=1.7 reads them all, at the paper's ratio (docs/gvf.md, feeding)")
         _resume_or_refuse(gvf, cfg, gdir, "GVF")
         if not (_done(gdir) and gvf.step >= gvf.total):  # a finished stage is not redone
             seconds = _train(gvf, cfg)

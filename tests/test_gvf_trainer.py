@@ -39,8 +39,10 @@ def params(trainer):
     return torch.cat([p.detach().flatten() for p in trainer.gvf_loss.parameters()] + [p.detach().flatten() for p in trainer.behavior_loss.parameters()])
 
 
-def test_resume_equals_uninterrupted(dataset, tmp_path):
-    cfg = config()
+@pytest.mark.parametrize("rate", ["push_per_update", "data_passes"])
+def test_resume_equals_uninterrupted(dataset, tmp_path, rate):
+    # data_passes=2.3: a fractional push rate ((2.3 * 74 - 48) / 39 = 3.13 per update)
+    cfg = config() if rate == "push_per_update" else config(push_per_update=1, data_passes=2.3)
     full = GVFTrainer.offline(cfg, dataset, out_dir=tmp_path / "full")
     trace_full = full.train()
     assert len(trace_full) == 40
@@ -170,10 +172,12 @@ def test_data_passes_reads_every_transition_once(dataset):
     default one push per update reads only the warm-up plus one item per update."""
     n_items = 2 * int((~dataset.get("done").as_subclass(torch.Tensor)[:-1]).sum())  # the last row starts none
     short = GVFTrainer.offline(config(total_updates=10, push_per_update=1, capacity=512), dataset)
+    assert short.planned_passes() == pytest.approx((48 + 9) / n_items)
     short.train()
     assert short.pushed < n_items and short.data_read()["data_passes_read"] < 1
     full = GVFTrainer.offline(config(total_updates=10, push_per_update=1, data_passes=1.0, capacity=512), dataset)
     assert full.push_rate == pytest.approx((n_items - 48) / 9)  # read before the 10th update
+    assert full.planned_passes() == pytest.approx(1.0)
     full.train()
     stored = set(full.replay.stored()["vindex"].tolist())
     assert len(stored) == n_items == full.feeder.n_items  # every transition and its mirror, none twice

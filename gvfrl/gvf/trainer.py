@@ -285,6 +285,14 @@ class GVFTrainer(RunLoop):
                 f"(warmup {self.config.warmup}); not enough data to train"
             )
 
+    def planned_passes(self) -> float | None:
+        """Passes over the data the whole run will read (``warmup + push_rate * (total - 1)``
+        over one pass, before rounding to chunks); None for a feeder of no fixed size."""
+        n_items = getattr(self.feeder, "n_items", None)
+        if not n_items:
+            return None
+        return (self.config.warmup + self.push_rate * max(self.total - 1, 0)) / n_items
+
     def data_read(self) -> dict:
         """How much of the data the run has read: ``pushed`` transitions, the ``push_rate`` per
         update and, for a feeder of fixed size, ``data_passes_read`` (pushed / one pass)."""
