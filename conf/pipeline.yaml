@@ -18,6 +18,7 @@ train_overrides:                # demo scale of conf/algo/gvf_bcq.yaml (paper si
   - algo.gvf.batch_size=64
   - algo.gvf.light=true
   - algo.gvf.augment=[flip,shift,photometric]   # not the paper's flip alone: docs/results/augment_seeds
+  - algo.gvf.data_passes=1.7     # read the data 1.7 times (the paper's ratio); 1 push/update would read 75%
   - algo.gvf.checkpoint_every=1000
   - algo.gvf.log_every=50
   - algo.bcq.total_updates=4000
@@ -32,10 +33,10 @@ workers: 2
 progress: true
 notice: >-
   At this demo scale (5.6 min of data, 4,000 + 4,000 updates) GVF-BCQ completed the rounded
-  rectangle in both directions for 7 of 10 training seeds on one demo dataset (15 of 20 runs,
-  0.4 m/s, 90 s), with flip + shift + photometric augmentation (0 of 10 with the paper's flip
-  alone); docs/results/demo_seeds. Its road-angle predictions barely generalize at this scale;
-  the larger runs are in docs/results.md (python -m gvfrl.pipeline +experiment=results).
+  rectangle in both directions for 9 of 10 training seeds on one demo dataset (19 of 20 runs,
+  0.4 m/s, 90 s), with flip + shift + photometric augmentation and the GVF reading its data 1.7
+  times (docs/results/demo_seeds). It is less reliable on other roads: the larger runs are in
+  docs/results.md (python -m gvfrl.pipeline +experiment=results).
 
 hydra:
   run:
