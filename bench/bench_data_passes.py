@@ -5,7 +5,10 @@ push computing rho with the discriminator) against ``data_passes=0`` (the paper'
 update), on one dataset, the same number of steps, one after the other (alternating order
 over ``--repeats``; the fastest of each kept). Prints one JSON line per figure.
 
-    python bench/bench_data_passes.py --dataset outputs/demo/dataset [--steps 600] [--repeats 2]
+    python bench/bench_data_passes.py [--dataset outputs/demo/dataset] [--steps 600] [--repeats 2]
+
+Without ``--dataset``, a synthetic dataset of the demo's size (3,352 rows of 1x60x120, 12 bags)
+in a temporary folder: the speed depends on the sizes, not on the images.
 """
 
 from __future__ import annotations
@@ -52,14 +55,20 @@ def steps_per_s(dataset, data_passes: float, steps: int) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--dataset", required=True, help="a processed dataset folder (e.g. outputs/demo/dataset)")
+    parser.add_argument("--dataset", help="a processed dataset folder (default: a synthetic one of the demo's size)")
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    from gvfrl.data.dataset import open_dataset
-    dataset, _ = open_dataset(args.dataset)
+    import tempfile
+    tmp = tempfile.TemporaryDirectory()
+    if args.dataset:
+        from gvfrl.data.dataset import open_dataset
+        dataset, _ = open_dataset(args.dataset)
+    else:
+        from gvfrl.data.synthetic import make_synthetic_dataset
+        dataset = make_synthetic_dataset(3352, 60, 120, n_bags=12, seed=0, path=Path(tmp.name) / "data")
     best = {0.0: 0.0, 1.7: 0.0}
     rates = {}
     for r in range(args.repeats):
@@ -69,7 +78,9 @@ def main() -> None:
     print(json.dumps({"name": "gvf_demo_steps_per_s_data_passes_1.7", "value": round(best[1.7], 2),
                       "unit": "steps/s", "baseline": round(best[0.0], 2), "ratio": round(best[1.7] / best[0.0], 3),
                       "push_rate": round(rates[1.7], 3), "baseline_push_rate": rates[0.0],
-                      "dataset_rows": int(dataset.shape[0]), "steps": args.steps, "threads": args.threads}))
+                      "dataset_rows": int(dataset.shape[0]), "dataset": args.dataset or "synthetic",
+                      "steps": args.steps, "threads": args.threads}))
+    tmp.cleanup()
 
 
 if __name__ == "__main__":
