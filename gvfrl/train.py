@@ -116,7 +116,7 @@ def run_offline(cfg, out: Path) -> dict:
         gdir = out / "gvf"
         gvf = make_gvf_trainer(cfg, ds, gdir)
         planned = gvf.planned_passes()
-        if planned is not None and planned < 1:
+        if planned is not None and planned < 1 and not gvf.config.data_passes:
             print(f"gvfrl.train: note: this GVF run reads only {planned:.0%} of the dataset's transitions "
                   f"(warmup {gvf.config.warmup} + {gvf.total} updates x {gvf.push_rate:g} per update); "
                   "algo.gvf.data_passes=1.7 reads them all, at the paper's ratio (docs/gvf.md, feeding)")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 
 import pytest
 import torch
@@ -89,6 +90,20 @@ def test_resume_refuses_another_config(dataset, tmp_path):
         other.resume()
     longer = GVFTrainer.offline(config(total_updates=6), dataset, out_dir=tmp_path)
     assert longer.resume() and longer.step == 3  # a longer run may continue a shorter one
+
+
+def test_resume_treats_a_field_the_checkpoint_predates_as_its_default(dataset, tmp_path):
+    from gvfrl.training.checkpoint import load_checkpoint, save_atomic
+    GVFTrainer.offline(config(total_updates=3), dataset, out_dir=tmp_path).train()
+    path = tmp_path / "checkpoint.pt"
+    state = load_checkpoint(path)
+    del state["config"]["data_passes"]  # a checkpoint written before the field existed
+    save_atomic(state, path)
+    changed = GVFTrainer.offline(config(total_updates=6, push_per_update=1, data_passes=1.7), dataset, out_dir=tmp_path)
+    with pytest.raises(ValueError, match="data_passes: checkpoint 0.0 != now 1.7"):
+        changed.resume()
+    same = GVFTrainer.offline(config(total_updates=6), dataset, out_dir=tmp_path)
+    assert same.resume() and same.step == 3
 
 
 def test_logs_the_paper_curves(dataset, tmp_path):
@@ -190,15 +205,28 @@ def test_data_passes_fractional_rate_and_errors(dataset):
     assert rate != int(rate)  # a fraction of a transition per update
     for _ in range(7):
         trainer.train_step()
-    # the buffer holds warmup + floor(steps * rate) items, rounded up to whole chunks of 8
-    target = 48 + int(6 * rate)
+    # the buffer holds warmup + 6 * (goal - warmup) // 39 items (goal = ceil(1.5 * 74)), rounded up
+    # to whole chunks of 8
+    target = 48 + 6 * (math.ceil(1.5 * 74) - 48) // 39
     assert target <= trainer.pushed < target + 8
     with pytest.raises(ValueError, match="push_per_update must stay 1"):
         config(data_passes=1.0, push_per_update=2)
     with pytest.raises(ValueError, match="data_passes"):
         config(data_passes=-1.0)
+    with pytest.raises(ValueError, match="needs cycle_data=true"):
+        config(data_passes=1.7, cycle_data=False)
     cfg = config(data_passes=1.0, push_per_update=1)
     pred, disc = make_gvf_predictor(H, W, 8, light=True), make_behavior_discriminator(H, W, light=True)
     with pytest.raises(ValueError, match="no fixed size"):
         GVFTrainer(cfg, replay=TransitionReplay(64), feeder=OnlineFeeder(lambda: iter(())), predictor=pred,
                    discriminator=disc)
+
+
+def test_data_passes_reads_the_last_transition_without_flip(dataset):
+    """One pass without the flip, one transition per chunk: the goal is an odd count of items,
+    which a float rate could round one short of; the integer schedule stores every one."""
+    trainer = GVFTrainer.offline(config(total_updates=10000, push_per_update=1, data_passes=1.0, flip=False,
+                                        push_chunk=1, warmup=16, capacity=512), dataset)
+    n = trainer.feeder.n_items
+    assert n % 2 == 1
+    assert trainer._push_target(trainer.total - 1) == n and trainer.planned_passes() == 1.0

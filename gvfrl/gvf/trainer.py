@@ -24,6 +24,7 @@ dataclass :class:`GVFTrainConfig`.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from typing import Sequence
@@ -66,7 +67,8 @@ class GVFTrainConfig(GVFLearnerConfig):
             transitions per update (``n`` = the feeder's transitions; read before the last
             update), a fraction allowed
             [choice; 0 = off, ``push_per_update`` as given]. The rate follows
-            ``total_updates``, so extending a resumed run spreads the rest over the new total.
+            ``total_updates``: extending a resumed run lowers it, and nothing more is pushed
+            until the new schedule catches up with what was pushed.
         push_chunk: transitions per push (rho computed per chunk) [choice].
         cycle_data: start a new pass over the data when exhausted [choice].
         refresh_every: recompute all stored rho every this many updates, 0 = never [paper: 0].
@@ -125,6 +127,9 @@ class GVFTrainConfig(GVFLearnerConfig):
         if wants_flip and not self.flip:
             raise ValueError("GVFTrainConfig.augment lists 'flip' but flip is false: the flip is one setting "
                              "(augment=[flip, ...] means flip=true)")
+        if self.data_passes > 1 and not self.cycle_data:
+            raise ValueError(f"GVFTrainConfig: data_passes={self.data_passes} reads the data more than once, "
+                             "which needs cycle_data=true")
         if self.data_passes and self.push_per_update != 1:
             raise ValueError(f"GVFTrainConfig: data_passes={self.data_passes} sets the push rate, so push_per_update "
                              f"must stay 1 (got {self.push_per_update}); set one of the two")
@@ -272,7 +277,7 @@ class GVFTrainer(RunLoop):
 
     # ------------------------------------------------------------- feeding
     def _feed(self) -> None:
-        target = self.config.warmup + int(self.step * self.push_rate)
+        target = self._push_target(self.step)
         while self.pushed < target:
             chunk = self.feeder.next_chunk()
             if chunk is None:
@@ -285,13 +290,25 @@ class GVFTrainer(RunLoop):
                 f"(warmup {self.config.warmup}); not enough data to train"
             )
 
+    def _push_target(self, step: int) -> int:
+        """Items pushed before update ``step + 1``: ``warmup + step * push_per_update``, or with
+        ``data_passes`` the integer share ``warmup + step * (goal - warmup) // (total - 1)`` of
+        ``goal = ceil(data_passes * n)`` items (exact: the goal is reached before the last update)."""
+        cfg = self.config
+        if not cfg.data_passes:
+            return cfg.warmup + step * cfg.push_per_update
+        goal = math.ceil(cfg.data_passes * self.feeder.n_items)
+        if goal <= cfg.warmup or self.total <= 0:
+            return cfg.warmup
+        return cfg.warmup + min(step, self.total - 1) * (goal - cfg.warmup) // max(self.total - 1, 1)
+
     def planned_passes(self) -> float | None:
         """Passes over the data the whole run will read (``warmup + push_rate * (total - 1)``
         over one pass, before rounding to chunks); None for a feeder of no fixed size."""
         n_items = getattr(self.feeder, "n_items", None)
         if not n_items:
             return None
-        return (self.config.warmup + self.push_rate * max(self.total - 1, 0)) / n_items
+        return self._push_target(max(self.total - 1, 0)) / n_items
 
     def data_read(self) -> dict:
         """How much of the data the run has read: ``pushed`` transitions, the ``push_rate`` per

@@ -229,6 +229,12 @@ class RunLoop:
     def _check_config(self, saved: dict[str, Any]) -> None:
         current = config_dict(self.config)
         saved = _plain(saved)
+        # a field the checkpoint predates counts as its default (a dataclass config's)
+        defaults = ({f.name: _plain(f.default) for f in dataclasses.fields(self.config)
+                     if f.default is not dataclasses.MISSING}
+                    if dataclasses.is_dataclass(self.config) else {})
+        for k, v in defaults.items():
+            saved.setdefault(k, v)
         diff = [f"{k}: checkpoint {saved.get(k)!r} != now {current[k]!r}" for k in current
                 if k not in self.RESUMABLE_CHANGES and k in saved and saved.get(k) != current[k]]
         if diff:
