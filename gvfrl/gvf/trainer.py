@@ -3,9 +3,9 @@
 One training step (:meth:`GVFTrainer.update`):
 
 1. feed: push transitions from the feeder into the replay buffer until it holds
-   ``warmup + floor(step * push_rate)`` pushed items (rho computed at write time by the
-   discriminator as it is then); ``push_rate`` is ``push_per_update``, or the rate that reads
-   ``data_passes`` passes over the data in ``total_updates`` updates;
+   ``warmup + step * push_per_update`` pushed items, or with ``data_passes`` the share of
+   ``data_passes`` passes over the data due by this step (:meth:`GVFTrainer._push_target`); rho
+   is computed at write time by the discriminator as it is then;
 2. the GVF learner's update (:class:`gvfrl.gvf.learner.GVFLearner`): the GVF update on a batch
    drawn proportionally to rho (``correction="resampling"``, the paper; the batch carries the
    buffer's mean rho) or a uniform batch for "weighting" / "none", then the discriminator
@@ -43,7 +43,7 @@ from .feeders import OfflineFeeder
 from .learner import GVFLearner, GVFLearnerConfig
 from .policies import LastActionGaussian, UniformBox
 
-__all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam", "push_rate"]
+__all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
 
 
 @dataclass
@@ -137,24 +137,6 @@ class GVFTrainConfig(GVFLearnerConfig):
             raise ValueError(f"GVFTrainConfig.correction must be resampling/weighting/none, got {self.correction!r}")
 
 
-def push_rate(config: GVFTrainConfig, feeder) -> float:
-    """Transitions pushed per update after the warm-up: ``config.push_per_update``, or with
-    ``config.data_passes`` the rate that reads that many passes over the feeder's data
-    (``feeder.n_items``) in ``config.total_updates`` updates (0 when the warm-up alone reads
-    them, or when there is no update)."""
-    if not config.data_passes:
-        return float(config.push_per_update)
-    n_items = getattr(feeder, "n_items", None)
-    if n_items is None:
-        raise ValueError(f"GVFTrainConfig.data_passes={config.data_passes}: the feeder "
-                         f"({type(feeder).__name__}) has no fixed size (n_items); use push_per_update")
-    if config.total_updates <= 0:
-        return 0.0
-    # the buffer holds warmup + rate * step items before update step + 1: the pass is complete
-    # before the last update
-    return max(0.0, (config.data_passes * n_items - config.warmup) / max(config.total_updates - 1, 1))
-
-
 class GVFTrainer(RunLoop):
     """Trains the GVF predictor and the behavior discriminator (Algorithm 2) on the run loop.
 
@@ -211,7 +193,12 @@ class GVFTrainer(RunLoop):
         self._learn = compile_step(self._eager_learn if not self.compiled else self._graph_learn,
                                    compile=compile, cudagraphs=cudagraphs, device=self.device, where="GVFTrainer")
         self.pushed = 0
-        self.push_rate = push_rate(config, feeder)
+        if config.data_passes and getattr(feeder, "n_items", None) is None:
+            raise ValueError(f"GVFTrainConfig.data_passes={config.data_passes}: the feeder "
+                             f"({type(feeder).__name__}) has no fixed size (n_items); use push_per_update")
+        #: transitions pushed per update after the warm-up (the mean rate of the schedule)
+        self.push_rate = float(config.push_per_update) if not config.data_passes else \
+            (self._push_target(max(self.total - 1, 1)) - config.warmup) / max(self.total - 1, 1)
         self.history: list[dict] = []
         from ..data.augment import split_augmentations
         self.augmentations = split_augmentations(config.augment, "GVFTrainConfig.augment")[1]
@@ -303,8 +290,8 @@ class GVFTrainer(RunLoop):
         return cfg.warmup + min(step, self.total - 1) * (goal - cfg.warmup) // max(self.total - 1, 1)
 
     def planned_passes(self) -> float | None:
-        """Passes over the data the whole run will read (``warmup + push_rate * (total - 1)``
-        over one pass, before rounding to chunks); None for a feeder of no fixed size."""
+        """Passes over the data the whole run will read (the push target of the last update over
+        one pass, before rounding to whole chunks); None for a feeder of no fixed size."""
         n_items = getattr(self.feeder, "n_items", None)
         if not n_items:
             return None
