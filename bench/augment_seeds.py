@@ -39,8 +39,9 @@ GROUPS = {"seen roads": ["circle", "kidney", "serpent"], "unseen training roads"
 
 
 def extra_overrides(variant: str) -> list[str]:
-    """The variant's augmentations, after the demo's overrides (which now hold the demo's own)."""
-    return [f"algo.gvf.augment=[{','.join(VARIANTS[variant])}]"]
+    """The variant's augmentations, after the demo's overrides (which now hold the demo's own),
+    and the one push per update the study ran with (the demo now reads its data 1.7 times)."""
+    return [f"algo.gvf.augment=[{','.join(VARIANTS[variant])}]", "algo.gvf.data_passes=0"]
 
 
 def check_predictions(tdir: Path, pdir: Path) -> Path:
