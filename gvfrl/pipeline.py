@@ -37,7 +37,8 @@ class PipelineConfig:
     out: str = "outputs/demo"
     seed: int = 0                 # data collection, and the training seed when train_seeds is empty
     # training seeds on the one dataset (GVF-BCQ, E2E-BCQ; each evaluated with its own seed);
-    # empty = [seed]. With several, results.md adds means with 95% CIs over seeds (seeds.md).
+    # empty = [seed] in the flat layout (train/, eval/<method>); a list, even of one seed, uses
+    # seed<k> folders. With several, results.md adds means with 95% CIs over seeds (seeds.md).
     train_seeds: List[int] = field(default_factory=list)
     preview: bool = True
     # collect
@@ -134,8 +135,10 @@ def train_seeds(cfg) -> list[int]:
 
 
 def _seed_dir(cfg, folder: Path, seed: int) -> Path:
-    """One seed keeps the single-run layout (``train/``); several get ``train/seed<k>``."""
-    return folder if train_seeds(cfg) == [cfg.seed] else folder / f"seed{seed}"
+    """``train/`` when ``train_seeds`` is empty (one run, ``cfg.seed``); ``train/seed<k>`` for every
+    seed a ``train_seeds`` list names, even one, so a study can add seeds later
+    (``train_seeds=[0]``, then ``[0,1,2]``) without moving or retraining the first."""
+    return folder / f"seed{seed}" if cfg.train_seeds else folder
 
 
 def _train(cfg, out: Path, ds: Path, algo: str, seed: int) -> Path:

@@ -139,6 +139,28 @@ def test_several_training_seeds_share_one_dataset_and_report_intervals(cfg, monk
     assert results.read_text().startswith("> **Note.** measured: 3 of 10 seeds (docs/results/x)\n\n# gvfrl")
 
 
+def test_a_seed_list_of_one_keeps_its_folder_when_seeds_are_added(cfg, monkeypatch):
+    """train_seeds=[cfg.seed] trains into train/seed<k> (not the flat train/ of an empty list), so
+    a later train_seeds=[seed, 1] finds that seed trained and trains only the new one."""
+    import gvfrl.train as train_mod
+
+    def write_policy(c):
+        Path(c.out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(c.out_dir) / "policy.pt").write_text(f"seed {c.seed}")
+    train = Recorder(write_policy)
+    monkeypatch.setattr(train_mod, "run", train)
+    out, ds = Path(cfg.out), Path(cfg.out) / "dataset"
+    cfg.train_seeds = [cfg.seed]
+    assert pipeline._train(cfg, out, ds, "gvf_bcq", cfg.seed) == out / "train" / f"seed{cfg.seed}" / "policy.pt"
+    cfg.train_seeds = [cfg.seed, 1]
+    for seed in pipeline.train_seeds(cfg):
+        pipeline._train(cfg, out, ds, "gvf_bcq", seed)
+    assert [(Path(c.out_dir).relative_to(out).as_posix(), c.seed) for c in train.calls] == [
+        (f"train/seed{cfg.seed}", cfg.seed), ("train/seed1", 1)]
+    assert [e.relative_to(out).as_posix() for m, s, e in pipeline._evaluations(cfg, out) if m == "gvf_bcq"] == [
+        f"eval/gvf_bcq/seed{cfg.seed}", "eval/gvf_bcq/seed1"]
+
+
 def test_train_seeds_must_not_repeat(cfg):
     cfg.train_seeds = [1, 1]
     with pytest.raises(ValueError, match="repeats a seed"):
@@ -184,3 +206,21 @@ def test_report_only_reports_what_exists_and_lists_the_rest(cfg, monkeypatch):
     assert "training seeds [0, 1]" in text
     assert text.endswith("## Not run yet\n\n- e2e_bcq (training seed 1)\n")
     assert not (out / "bags").exists() and not (out / "train").exists()  # nothing else ran
+
+
+def test_the_long_experiment_composes_into_the_issue_scale():
+    """+experiment=results_long: the results grid and seeds, 1 h of data, GVF 50k + BCQ 50k
+    against E2E-BCQ 100k (equal budgets), bf16; every override string is a real train key."""
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        long = compose("pipeline", overrides=["+experiment=results_long"])
+        base = compose("pipeline", overrides=["+experiment=results"])
+        gvf = compose("train", overrides=["algo=gvf_bcq", *long.train_overrides])
+        e2e = compose("train", overrides=["algo=e2e_bcq", *long.e2e_overrides])
+        rare = compose("collect").test_carpet_fraction  # the rare carpet's share of all data
+    per_pair = long.seconds_per_bag / (1 - rare)  # (road, direction): own carpet + the rare one
+    assert per_pair * len(long.directions) * len(long.train_roads) == pytest.approx(3600.0)  # 1 h
+    assert list(long.eval_roads) == list(base.eval_roads) and list(long.train_seeds) == [0, 1, 2]
+    assert gvf.algo.gvf.total_updates == 50000 and gvf.algo.bcq.total_updates == 50000
+    assert e2e.algo.bcq.total_updates == gvf.algo.gvf.total_updates + gvf.algo.bcq.total_updates
+    assert gvf.algo.gvf.precision == gvf.algo.bcq.precision == e2e.algo.bcq.precision == "bf16"
+    assert gvf.algo.gvf.light and e2e.algo.bcq.light and gvf.algo.gvf.data_passes == 1.7
