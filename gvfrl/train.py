@@ -97,10 +97,12 @@ def _resume_or_refuse(trainer, cfg, folder: Path, what: str) -> None:
                               "another out_dir")
 
 
-def _train(trainer, cfg) -> float:
-    t0 = time.time()
+def _train(trainer, cfg) -> dict:
+    """Train to the end; ``seconds`` of this process and the update it ``resumed_at`` (0 for a
+    fresh run), so that a resumed run's time is not read as the whole run's."""
+    first, t0 = trainer.step, time.time()
     trainer.train(progress=cfg.progress, trace=False)
-    return time.time() - t0
+    return {"seconds": time.time() - t0, "resumed_at": first}
 
 
 def run_offline(cfg, out: Path) -> dict:
@@ -122,9 +124,9 @@ def run_offline(cfg, out: Path) -> dict:
                   "algo.gvf.data_passes=1.7 reads them all, at the paper's ratio (docs/gvf.md, feeding)")
         _resume_or_refuse(gvf, cfg, gdir, "GVF")
         if not (_done(gdir) and gvf.step >= gvf.total):  # a finished stage is not redone
-            seconds = _train(gvf, cfg)
+            timing = _train(gvf, cfg)
             hist = gvf.history[-min(len(gvf.history), 100):]
-            _mark_done(gdir, {"updates": gvf.step, "seconds": seconds, **gvf.data_read(),
+            _mark_done(gdir, {"updates": gvf.step, **timing, **gvf.data_read(),
                               "final": {k: sum(float(h[k]) for h in hist) / max(len(hist), 1)
                                         for k in (hist[0] if hist else {})}})
         summary["gvf"] = json.loads((gdir / "DONE").read_text())
@@ -133,9 +135,9 @@ def run_offline(cfg, out: Path) -> dict:
             return summary
     bcq, spec = make_bcq_trainer(cfg, ds, out / "bcq", gvf if name == "gvf_bcq" else None)
     _resume_or_refuse(bcq, cfg, out / "bcq", "BCQ")
-    seconds = _train(bcq, cfg)
+    timing = _train(bcq, cfg)
     save_policy(out / "policy.pt", name, bcq, gvf.predictor if gvf is not None else None, spec)
-    summary["bcq"] = {"updates": bcq.step, "seconds": seconds}
+    summary["bcq"] = {"updates": bcq.step, **timing}
     return summary
 
 

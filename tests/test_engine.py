@@ -3,6 +3,7 @@ checkpoints across devices, compiled-vs-eager parity, and the train app's kill +
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -247,6 +248,9 @@ def test_train_app_resumes_after_kill_9_with_byte_equal_logs(tmp_path):
     subprocess.run(_train_cmd(run, data, 400), check=True, env=env, capture_output=True, timeout=300)
     a, b = load_checkpoint(full / "gvf" / "checkpoint.pt"), load_checkpoint(run / "gvf" / "checkpoint.pt")
     assert a["step"] == b["step"] == 400
+    # the summary's time is this process's: it says from which update it ran
+    assert json.loads((full / "gvf" / "DONE").read_text())["resumed_at"] == 0
+    assert 40 <= json.loads((run / "gvf" / "DONE").read_text())["resumed_at"] < 400
     for k, v in a["gvf_loss"].items():
         assert torch.equal(v, b["gvf_loss"][k]), k
     names = sorted(p.name for p in (full / "gvf" / "gvf" / "scalars").glob("*.csv"))
