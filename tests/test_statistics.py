@@ -133,3 +133,11 @@ def test_seed_curves_average_the_seeds(tmp_path):
     assert len(runs) == 2 and list(runs[1]["rho_bar"][1]) == [30.0, 60.0, 90.0]
     written = plot_seed_curves(tmp_path, tmp_path / "fig")
     assert sorted(p.name for p in written) == ["bcq_curves.png", "gvf_curves.png"]
+
+
+def test_only_positive_losses_get_a_log_axis():
+    """The actor's loss is -Q (negative): a log axis would draw an empty panel."""
+    from gvfrl.evaluation.seed_curves import log_scale
+    assert log_scale("loss_qvalue", 1e-3) and log_scale("td_error_alpha@0", 0.2)
+    assert not log_scale("loss_actor", -40.0) and not log_scale("loss_gvf", 0.0)
+    assert not log_scale("rho_bar", 0.4) and not log_scale("loss_gvf", None)

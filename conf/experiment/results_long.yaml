@@ -2,8 +2,9 @@
 # The issue-14 scale of the Jackal experiment: 1 h of random-walk data (240 s a bag on the six
 # training roads, both directions, both carpets), GVF 50k + BCQ 50k updates against E2E-BCQ with
 # the same total budget (100k), bf16 autocast (AMX/AVX512-BF16 CPUs and GPUs; light networks as
-# in `results`), on the grid of `results`. Per training seed on one core of the 2-vCPU machine:
-# GVF-BCQ about 1 h, E2E-BCQ about 2 h (docs/results.md). Seeds can be added later:
+# in `results`), on the grid of `results`. Per training seed on one core of the 2-vCPU machine
+# (the other busy), measured: GVF-BCQ 51 min (GVF 2,611 s + BCQ 451 s), E2E-BCQ about 1 h 50 min
+# at ~15.5 updates/s, plus about 5 min of evaluation each (docs/results.md). Seeds can be added later:
 # train_seeds=[0] now, train_seeds=[0,1,2] later trains only the new ones.
 defaults:
   - results

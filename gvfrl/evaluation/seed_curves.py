@@ -31,7 +31,14 @@ def seed_scalars(folder: Path, learner: str) -> list[dict]:
     return out
 
 
+def log_scale(name: str, lowest: float | None) -> bool:
+    """A loss or TD-error panel is drawn on a log axis when all it plots is positive (``lowest``
+    is its smallest plotted value); a negative loss, e.g. the actor's -Q, keeps a linear axis."""
+    return name.startswith(("loss_", "td_error")) and lowest is not None and lowest > 0
+
+
 def _panel(ax, groups: dict, name: str) -> None:
+    lowest = None
     for i, (label, runs) in enumerate(groups.items()):
         agg = mean_std([r[name] for r in runs if name in r])
         if agg is None:
@@ -39,11 +46,13 @@ def _panel(ax, groups: dict, name: str) -> None:
         steps, mean, std, n = agg
         ax.plot(steps, mean, color=f"C{i}", lw=1.3, label=f"{label} (n={n} seeds)")
         ax.fill_between(steps, mean - std, mean + std, color=f"C{i}", alpha=0.2, lw=0)
+        low = float((mean - std).min())
+        lowest = low if lowest is None else min(lowest, low)
     ax.set_title(name.replace("_", " "), fontsize=9)
     ax.set_xlabel("update", fontsize=8)
     ax.tick_params(labelsize=7)
     ax.grid(alpha=0.3)
-    if name.startswith(("loss_", "td_error")):
+    if log_scale(name, lowest):
         ax.set_yscale("log")
 
 
