@@ -128,7 +128,8 @@ def run_offline(cfg, out: Path) -> dict:
             hist = gvf.history[-min(len(gvf.history), 100):]
             _mark_done(gdir, {"updates": gvf.step, **timing, **gvf.data_read(),
                               "final": {k: sum(float(h[k]) for h in hist) / max(len(hist), 1)
-                                        for k in (hist[0] if hist else {})}})
+                                        for k in (hist[0] if hist else {})},
+                              "buffer": gvf.rho_stats()})
         summary["gvf"] = json.loads((gdir / "DONE").read_text())
         save_predictor(out / "predictor.pt", gvf)
         if name == "gvf":

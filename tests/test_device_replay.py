@@ -55,6 +55,7 @@ def test_fifo_content_equals_the_host_fifo(dataset):
     assert torch.equal(dev.stored()["vindex"], host.stored()["vindex"])
     assert torch.equal(dev.stored()["rho"], host.stored()["rho"])
     assert dev.rho_bar == pytest.approx(host.rho_bar, rel=1e-6)
+    assert dev.rho_ess == pytest.approx(host.rho_ess, rel=1e-6) and 0 < host.rho_ess < 1
 
 
 def test_draw_is_proportional_to_rho_and_skips_zero(dataset):

@@ -251,6 +251,9 @@ def test_train_app_resumes_after_kill_9_with_byte_equal_logs(tmp_path):
     # the summary's time is this process's: it says from which update it ran
     assert json.loads((full / "gvf" / "DONE").read_text())["resumed_at"] == 0
     assert 40 <= json.loads((run / "gvf" / "DONE").read_text())["resumed_at"] < 400
+    # the final buffer's rho statistics travel with the stage and match after a resume
+    done_full, done_run = (json.loads((d / "gvf" / "DONE").read_text()) for d in (full, run))
+    assert done_full["buffer"] == done_run["buffer"] and 0 < done_full["buffer"]["rho_ess"] <= 1
     for k, v in a["gvf_loss"].items():
         assert torch.equal(v, b["gvf_loss"][k]), k
     names = sorted(p.name for p in (full / "gvf" / "gvf" / "scalars").glob("*.csv"))

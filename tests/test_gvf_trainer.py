@@ -111,13 +111,21 @@ def test_logs_the_paper_curves(dataset, tmp_path):
     trainer.train()
     names = {p.stem for p in (tmp_path / "gvf" / "scalars").glob("*.csv")}
     gvfs = [f"td_error_{c}@{g:g}" for c in ("alpha", "beta") for g in (0.0, 0.5, 0.9, 0.95)]
-    assert names == {*gvfs, "loss_gvf", "loss_behavior", "behavior_accuracy", "rho_bar", "buffer_size"}
+    assert names == {*gvfs, "loss_gvf", "loss_behavior", "behavior_accuracy", "rho_bar", "rho_ess", "buffer_size"}
     with open(tmp_path / "gvf" / "scalars" / "buffer_size.csv") as f:
         sizes = [float(r[1]) for r in csv.reader(f)]
     assert len(sizes) == 2 and sizes[-1] == len(trainer.replay)
     with open(tmp_path / "gvf" / "scalars" / "rho_bar.csv") as f:
         last_rho_bar = float(list(csv.reader(f))[-1][1])
     assert last_rho_bar == pytest.approx(trainer.replay.rho_bar, rel=1e-6)
+    with open(tmp_path / "gvf" / "scalars" / "rho_ess.csv") as f:
+        last_ess = float(list(csv.reader(f))[-1][1])
+    rho = trainer.replay.stored_rho().double()
+    assert last_ess == pytest.approx(float(rho.sum() ** 2 / (len(rho) * (rho ** 2).sum())), rel=1e-6)
+    stats = trainer.rho_stats()
+    assert stats["rho_bar"] == pytest.approx(trainer.replay.rho_bar, rel=1e-6)
+    assert stats["rho_ess"] == pytest.approx(last_ess, rel=1e-6)
+    assert stats["rho_at_clip"] == pytest.approx(float((rho >= trainer.config.rho_range[1]).double().mean()))
 
 
 def test_nonfinite_loss_saves_checkpoint_and_names_term(tmp_path):

@@ -12,7 +12,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from gvfrl.data import ImportanceRatio, TransitionReplay, buffer_rho_bar
+from gvfrl.data import ImportanceRatio, TransitionReplay, buffer_rho_bar, rho_ess
 from gvfrl.gvf.policies import LastActionGaussian, UniformBox
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
@@ -134,6 +134,26 @@ def test_sampling_frequency_proportional_to_rho():
     counts = torch.bincount(draws, minlength=n).double().numpy()
     exp_u = np.full(n, draws.numel() / n)
     assert ((counts - exp_u) ** 2 / exp_u).sum() < stats.chi2.ppf(0.999, n - 1)
+
+
+def test_rho_ess_known_values_and_the_buffer_content():
+    """Kish's (sum rho)^2 / (n sum rho^2): 1 for equal ratios, k/n when k share the weight."""
+    assert rho_ess(torch.ones(4)) == pytest.approx(1.0)
+    assert rho_ess(torch.tensor([4.0, 0.0, 0.0, 0.0])) == pytest.approx(0.25)
+    assert rho_ess(torch.tensor([2.0, 2.0, 0.0, 0.0, 0.0])) == pytest.approx(0.4)
+    assert rho_ess(torch.tensor([2.0, 1.0, 1.0])) == pytest.approx(16 / 18)  # 4^2 / (3 * 6)
+    assert rho_ess(torch.tensor([3.0, 3.0, 3.0]) * 7) == pytest.approx(1.0)  # scale-free
+    assert rho_ess(torch.zeros(3)) == 0.0
+    with pytest.raises(ValueError, match="no importance ratios"):
+        rho_ess(torch.zeros(0))
+    # the replay's value follows its FIFO content: the two oldest of six are gone
+    replay = TransitionReplay(4, generator=torch.Generator().manual_seed(0))
+    with pytest.raises(RuntimeError, match="rho_ess: the buffer is empty"):
+        replay.rho_ess
+    rho = torch.tensor([9.0, 9.0, 1.0, 1.0, 3.0, 0.0])
+    replay.extend(TensorDict({"item": torch.arange(6), "rho": rho}, [6]))
+    assert replay.rho_ess == pytest.approx(25 / (4 * 11))  # (1+1+3+0)^2 / (4 * 11)
+    torch.testing.assert_close(replay.stored_rho(), torch.tensor([3.0, 0.0, 1.0, 1.0]))  # ring order
 
 
 def test_refresh_recomputes_rho_and_priorities():

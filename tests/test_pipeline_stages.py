@@ -224,3 +224,18 @@ def test_the_long_experiment_composes_into_the_issue_scale():
     assert e2e.algo.bcq.total_updates == gvf.algo.gvf.total_updates + gvf.algo.bcq.total_updates
     assert gvf.algo.gvf.precision == gvf.algo.bcq.precision == e2e.algo.bcq.precision == "bf16"
     assert gvf.algo.gvf.light and e2e.algo.bcq.light and gvf.algo.gvf.data_passes == 1.7
+
+
+def test_the_correction_ablation_differs_from_results_only_in_the_correction():
+    """+experiment=results_correction_none copies results' train overrides: the composed train
+    config must equal results' except algo.gvf.correction (a dropped or changed line fails)."""
+    from omegaconf import OmegaConf
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        abl = compose("pipeline", overrides=["+experiment=results_correction_none"])
+        base = compose("pipeline", overrides=["+experiment=results"])
+        a = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *abl.train_overrides]).algo)
+        b = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *base.train_overrides]).algo)
+    assert a["gvf"].pop("correction") == "none" and b["gvf"].pop("correction") == "resampling"
+    assert a == b
+    assert list(abl.methods) == ["gvf_bcq"] and list(abl.train_seeds) == list(base.train_seeds)
+    assert list(abl.eval_roads) == list(base.eval_roads) and abl.eval_seconds == base.eval_seconds

@@ -157,6 +157,8 @@ class OnlineDDPGTrainer(RunLoop):
             else:
                 rows[f"train_{key}"] = float(value.float().mean()) if torch.is_tensor(value) else float(value)
         rows["train_buffer_size"] = len(self.replay)
+        if self.replay.importance is not None and len(self.replay):
+            rows["train_rho_ess"] = self.replay.rho_ess
         return rows
 
     def after_step(self, metrics: dict, before: int) -> None:

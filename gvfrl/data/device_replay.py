@@ -113,6 +113,10 @@ class DeviceOfflineReplay(OfflineReplay):
             raise RuntimeError(f"{type(self).__name__}.rho_bar: the buffer is empty")
         return float(self._total()) / self._size
 
+    def stored_rho(self) -> torch.Tensor:
+        """The stored rho of the buffer's current content, in storage order."""
+        return self._rho[: self._size]
+
     def stored(self) -> TensorDict:
         """The current content (``vindex``, ``rho``) in storage order."""
         n = self._size

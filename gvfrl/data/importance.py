@@ -37,7 +37,7 @@ from torch import nn
 
 from torchrl.envs.transforms import Transform
 
-__all__ = ["ImportanceRatio", "buffer_rho_bar"]
+__all__ = ["ImportanceRatio", "buffer_rho_bar", "rho_ess"]
 
 
 class ImportanceRatio(Transform):
@@ -200,3 +200,21 @@ def buffer_rho_bar(replay_buffer, rho_key="rho") -> float:
         raise RuntimeError("buffer_rho_bar: the replay buffer is empty")
     rho = replay_buffer.storage[:n].get(rho_key)
     return float(rho.to(torch.float64).mean())
+
+
+def rho_ess(rho: torch.Tensor) -> float:
+    """Kish's effective sample size of importance ratios, as a fraction of their number:
+    ``(sum rho)^2 / (n sum rho^2)``.
+
+    1 when every rho is equal (a rho-proportional draw uses the whole buffer evenly), ``k / n``
+    when k transitions share all the weight equally and the rest have rho = 0; 0 when every rho
+    is 0. The diagnostic for how few of the stored transitions a rho-proportional batch is
+    effectively drawn from (docs/gvf.md, "How much of the data rho uses"). Raises on no values.
+    """
+    rho = torch.as_tensor(rho).detach().reshape(-1).to(torch.float64)
+    if rho.numel() == 0:
+        raise ValueError("rho_ess: no importance ratios")
+    square = float((rho * rho).sum())
+    if square == 0.0:
+        return 0.0
+    return float(rho.sum()) ** 2 / (rho.numel() * square)

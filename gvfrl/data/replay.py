@@ -34,7 +34,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
-from .importance import ImportanceRatio
+from .importance import ImportanceRatio, rho_ess
 from .transitions import DATASET_FIELDS, DatasetTransitions, check_dataset
 
 __all__ = ["OfflineReplay", "TransitionReplay", "check_dataset", "DATASET_FIELDS"]
@@ -80,6 +80,18 @@ class _ReplayBase:
         if n == 0:
             raise RuntimeError(f"{type(self).__name__}.rho_bar: the buffer is empty")
         return _rho_total(self.buffer, n, self.rho_key) / n
+
+    def stored_rho(self) -> torch.Tensor:
+        """The stored rho of the buffer's current content, in storage order."""
+        return self.buffer.storage[: len(self.buffer)].get(self.rho_key)
+
+    @property
+    def rho_ess(self) -> float:
+        """Effective sample size of the stored rho as a fraction of the buffer (Kish,
+        :func:`~gvfrl.data.rho_ess`): how much of the buffer a rho-proportional draw uses."""
+        if len(self) == 0:
+            raise RuntimeError(f"{type(self).__name__}.rho_ess: the buffer is empty")
+        return rho_ess(self.stored_rho())
 
     def _sample_index(self, batch_size: int, mode: str) -> tuple[torch.Tensor, float | None]:
         """Storage slots of a batch and, for ``mode="rho"``, the mean stored rho (rho_bar)."""

@@ -55,6 +55,7 @@ LABELS = {
     "loss_behavior": "behavior discriminator loss (BCE)",
     "behavior_accuracy": "behavior discriminator accuracy (fraction)",
     "rho_bar": "mean importance ratio ρ̄",
+    "rho_ess": "effective sample size of ρ (fraction of the buffer)",
     "buffer_size": "replay buffer size (transitions)",
     "loss_vae": "BCQ VAE loss",
     "loss_qvalue": "BCQ critic loss (squared TD)",

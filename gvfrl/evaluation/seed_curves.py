@@ -18,7 +18,7 @@ from .figures import outside_legend, panel_grid, save
 
 __all__ = ["seed_scalars", "plot_seed_curves"]
 
-GVF_FIRST = ("loss_gvf", "loss_behavior", "rho_bar", "behavior_accuracy")
+GVF_FIRST = ("loss_gvf", "loss_behavior", "rho_bar", "rho_ess", "behavior_accuracy")
 
 
 def seed_scalars(folder: Path, learner: str) -> list[dict]:

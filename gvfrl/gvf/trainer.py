@@ -33,7 +33,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 
-from ..data.importance import ImportanceRatio
+from ..data.importance import ImportanceRatio, rho_ess
 from ..data.device_replay import make_offline_replay
 from ..modules.networks import make_behavior_discriminator, make_gvf_predictor
 from ..objectives.precision import precision_dtype
@@ -306,6 +306,16 @@ class GVFTrainer(RunLoop):
             out["data_passes_read"] = self.pushed / n_items
         return out
 
+    def rho_stats(self) -> dict:
+        """The buffer's stored rho now: its mean ``rho_bar`` (1 for an exact ratio whose target
+        policy the data cover), ``rho_ess`` (Kish's effective sample size as a fraction of the
+        buffer, :func:`~gvfrl.data.rho_ess`) and ``rho_at_clip`` (the fraction at the upper end
+        of ``rho_range``). docs/gvf.md, "How much of the data rho uses"."""
+        rho = self.replay.stored_rho().to(torch.float64)
+        top = float(self.config.rho_range[1])
+        return {"rho_bar": float(rho.mean()), "rho_ess": rho_ess(rho),
+                "rho_at_clip": float((rho >= top * (1 - 1e-6)).to(torch.float64).mean())}
+
     # ------------------------------------------------------------- updates
     def _eager_learn(self, gvf_batch, behavior_batch):
         return self.learner.update(gvf_batch, behavior_batch, check=self.check_finite)
@@ -356,6 +366,7 @@ class GVFTrainer(RunLoop):
     def log_metrics(self, metrics: dict) -> dict[str, float]:
         rows = self.learner.log_rows(metrics)
         rows["rho_bar"] = self.replay.rho_bar
+        rows["rho_ess"] = self.replay.rho_ess
         rows["buffer_size"] = len(self.replay)
         return rows
 
