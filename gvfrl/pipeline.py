@@ -48,6 +48,9 @@ class PipelineConfig:
     # train (overrides of conf/train.yaml, e.g. "algo.gvf.total_updates=4000")
     train_overrides: List[str] = field(default_factory=list)
     e2e_overrides: List[str] = field(default_factory=list)  # for algo=e2e_bcq
+    # appended to train_overrides for GVF-BCQ (and its prediction check): an ablation of an
+    # experiment without copying its list, e.g. gvf_overrides=[algo.gvf.correction=none]
+    gvf_overrides: List[str] = field(default_factory=list)
     # evaluate
     eval_roads: List[str] = field(default_factory=lambda: ["rectangle_round"])
     eval_speeds: List[float] = field(default_factory=lambda: [0.4])
@@ -141,13 +144,18 @@ def _seed_dir(cfg, folder: Path, seed: int) -> Path:
     return folder / f"seed{seed}" if cfg.train_seeds else folder
 
 
+def gvf_bcq_overrides(cfg) -> list[str]:
+    """The train overrides of GVF-BCQ: ``train_overrides``, then ``gvf_overrides``."""
+    return [*cfg.train_overrides, *cfg.gvf_overrides]
+
+
 def _train(cfg, out: Path, ds: Path, algo: str, seed: int) -> Path:
     """Train ``algo`` (gvf_bcq or e2e_bcq) with ``seed`` into ``<out>/train`` (GVF-BCQ) or
     ``<out>/train_e2e`` (``.../seed<k>`` with several seeds); a finished policy is kept, an
     interrupted run resumes."""
     from .train import run as train_run
     tdir = _seed_dir(cfg, out / ("train" if algo == "gvf_bcq" else "train_e2e"), seed)
-    overrides = list(cfg.train_overrides if algo == "gvf_bcq" else cfg.e2e_overrides)
+    overrides = gvf_bcq_overrides(cfg) if algo == "gvf_bcq" else list(cfg.e2e_overrides)
     c = _compose("train", {"dataset": ds, "out_dir": tdir, "seed": seed, "progress": cfg.progress,
                            "keep_freed_memory": cfg.keep_freed_memory, "device": cfg.device},
                  choices=[f"algo={algo}"], overrides=overrides)
@@ -167,7 +175,7 @@ def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
     if (pdir / "metrics.json").exists():
         print(f"predictions already checked: {pdir}")
         return pdir
-    gvf = _compose("train", {}, choices=["algo=gvf_bcq"], overrides=list(cfg.train_overrides)).algo.gvf
+    gvf = _compose("train", {}, choices=["algo=gvf_bcq"], overrides=gvf_bcq_overrides(cfg)).algo.gvf
     c = _compose("evaluate_predictions", {"predictor": policy, "out_dir": pdir, "progress": cfg.progress,
                                           "device": cfg.device, "tau_std": list(gvf.tau_std),
                                           "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed})

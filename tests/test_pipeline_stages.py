@@ -229,13 +229,13 @@ def test_the_long_experiment_composes_into_the_issue_scale():
 @pytest.mark.parametrize("ablation,experiment", [("results_correction_none", "results"),
                                                  ("results_long_correction_none", "results_long")])
 def test_the_correction_ablation_differs_from_its_experiment_only_in_the_correction(ablation, experiment):
-    """The ablations copy their experiment's train overrides: the composed train config must
-    equal the experiment's except algo.gvf.correction (a dropped or changed line fails)."""
+    """The ablations add gvf_overrides to their experiment: the GVF-BCQ train config the
+    pipeline composes must equal the experiment's except algo.gvf.correction."""
     from omegaconf import OmegaConf
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         abl = compose("pipeline", overrides=[f"+experiment={ablation}"])
         base = compose("pipeline", overrides=[f"+experiment={experiment}"])
-        a = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *abl.train_overrides]).algo)
+        a = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *pipeline.gvf_bcq_overrides(abl)]).algo)
         b = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *base.train_overrides]).algo)
     assert a["gvf"].pop("correction") == "none" and b["gvf"].pop("correction") == "resampling"
     assert a == b

@@ -10,17 +10,5 @@ defaults:
   - _self_
 out: outputs/results_correction_none
 methods: [gvf_bcq]
-train_overrides:
-  - algo.gvf.capacity=50000
-  - algo.gvf.warmup=5000
-  - algo.gvf.total_updates=10000
-  - algo.gvf.batch_size=64
-  - algo.gvf.light=true
-  - algo.gvf.data_passes=1.7
-  - algo.gvf.checkpoint_every=2500
-  - algo.gvf.log_every=100
+gvf_overrides:
   - algo.gvf.correction=none
-  - algo.bcq.total_updates=10000
-  - algo.bcq.batch_size=64
-  - algo.bcq.checkpoint_every=2500
-  - algo.bcq.log_every=100

@@ -10,19 +10,5 @@ defaults:
   - _self_
 out: outputs/results_long_correction_none
 methods: [gvf_bcq]
-train_overrides:
-  - algo.gvf.capacity=50000
-  - algo.gvf.warmup=5000
-  - algo.gvf.total_updates=50000
-  - algo.gvf.batch_size=64
-  - algo.gvf.light=true
-  - algo.gvf.data_passes=1.7
-  - algo.gvf.precision=bf16
-  - algo.gvf.checkpoint_every=2500
-  - algo.gvf.log_every=250
+gvf_overrides:
   - algo.gvf.correction=none
-  - algo.bcq.total_updates=50000
-  - algo.bcq.batch_size=64
-  - algo.bcq.precision=bf16
-  - algo.bcq.checkpoint_every=5000
-  - algo.bcq.log_every=250
