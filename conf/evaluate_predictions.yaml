@@ -18,6 +18,7 @@ states:
   every_s: 1.0                # s between kept states
 n_rollouts: 100               # tau rollouts per state
 tau_std: [0.1, 0.1]           # rad, m/s: must be the trained algo.gvf.tau_std
+tau_dims: [0, 1]              # must be the trained algo.gvf.tau_dims (the others are held)
 scale_cumulant: true          # must be the trained algo.gvf.scale_cumulant
 truncation_tol: 1e-3          # horizon K: gamma^K <= tol (K = 135 steps for gamma 0.95)
 horizon: null

@@ -178,6 +178,7 @@ def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
     gvf = _compose("train", {}, choices=["algo=gvf_bcq"], overrides=gvf_bcq_overrides(cfg)).algo.gvf
     c = _compose("evaluate_predictions", {"predictor": policy, "out_dir": pdir, "progress": cfg.progress,
                                           "device": cfg.device, "tau_std": list(gvf.tau_std),
+                                          "tau_dims": list(gvf.tau_dims),
                                           "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed})
     evaluate_predictions(c, pdir)
     return pdir

@@ -267,6 +267,8 @@ def test_every_algo_file_and_launcher_composes():
         check_algo_config(tiny_algo(warmup=4))
     with pytest.raises(ValueError, match=r"algo.frames_per_batch = 3: must be a multiple of algo.num_envs \(2\)"):
         check_algo_config(tiny_algo(num_envs=2, frames_per_batch=3))
+    with pytest.raises(ValueError, match=r"algo.tau_dims = \[0, 0\]: dims must be distinct action indices"):
+        check_algo_config(tiny_algo(tau_dims=[0, 0]))
 
 
 # ------------------------------------------------------------- end to end

@@ -145,3 +145,16 @@ def test_keep_freed_memory_is_a_config_switch_on_at_the_paper_scale():
         assert list(res.train_seeds) == [0, 1, 2] and res.check_predictions and res.notice == ""
         assert compose("pipeline").notice.startswith("At this demo scale")
         assert compose("train", overrides=["+experiment=torcs_paper"]).keep_freed_memory is True
+
+
+def test_behavior_network_reads_only_its_action_dims():
+    torch.manual_seed(0)
+    disc = make_behavior_discriminator(12, 24, light=True, action_dims=[0])
+    assert disc.module.head[0].in_features == disc.module.encoder.out_features + 1
+    td = state(4, 12, 24, seed=1)
+    logit = disc(td.clone())["behavior_logit"]
+    moved = td.clone()
+    moved["action"][:, 1] += 5.0
+    torch.testing.assert_close(disc(moved)["behavior_logit"], logit)
+    moved["action"][:, 0] += 1.0
+    assert not torch.allclose(disc(moved)["behavior_logit"], logit)

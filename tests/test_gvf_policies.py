@@ -60,3 +60,28 @@ def test_uniform_policy_and_bad_arguments():
         LastActionGaussian((0.1, 0.0))
     with pytest.raises(ValueError, match="trailing dimension of size 2"):
         UniformBox.jackal().log_prob(torch.zeros(3, 1))
+
+
+def test_densities_over_some_action_dimensions():
+    """tau and eta over dims=[0]: the steering's 1-D densities, blind to the speed."""
+    std = (0.1, 0.3)
+    tau = LastActionGaussian(std, dims=[0])
+    last = torch.tensor([[0.2, 0.3], [-0.4, 0.5]])
+    td = TensorDict({"last_action": last}, [2])
+    a = torch.tensor([[0.25, 0.9], [-0.1, 0.5]])
+    ref = torch.distributions.Normal(last[:, 0], 0.1).log_prob(a[:, 0])
+    torch.testing.assert_close(tau.log_prob(a, td), ref)
+    moved = a.clone()
+    moved[:, 1] = torch.tensor([-3.0, 7.0])  # any speed: the same density
+    torch.testing.assert_close(tau.log_prob(moved, td), ref)
+    assert tau.truth_std() == pytest.approx([0.1, 0.0]) and LastActionGaussian(std).truth_std() == pytest.approx([0.1, 0.3])
+    assert LastActionGaussian(std, dims=[1, 0]).dims is None  # every dimension: the joint density
+    eta = UniformBox([-1.0, 0.0], [1.0, 4.0], dims=[0])
+    assert eta.log_prob(a).tolist() == pytest.approx([-math.log(2.0)] * 2)
+    assert eta.log_prob(torch.tensor([[0.0, 9.0]])).item() == pytest.approx(-math.log(2.0))
+    assert eta.log_prob(torch.tensor([[1.5, 1.0]])).item() == -math.inf
+    assert UniformBox([-1.0, 0.0], [1.0, 4.0]).log_prob(a).tolist() == pytest.approx([-math.log(8.0)] * 2)
+    assert eta.sample((3,)).shape == (3, 2)  # samples keep every dimension
+    for bad in ([], [2], [0, 0], [-1]):
+        with pytest.raises(ValueError, match="dims must be distinct action indices"):
+            LastActionGaussian(std, dims=bad)

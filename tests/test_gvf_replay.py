@@ -206,13 +206,15 @@ def test_sampled_batch_is_consistent_and_flipped_last(dataset):
 
 
 # --------------------------------------------------- rho against the formula, by hand
-def _rho_by_hand(logit, action, last_action, tau_std, eta_low, eta_high, g_min, rho_range):
+def _rho_by_hand(logit, action, last_action, tau_std, eta_low, eta_high, g_min, rho_range, dims=(0, 1)):
     """rho = tau(a|s) (1 - g) / (g eta(a|s)), g = sigmoid(logit) clamped to [g_min, 1 - g_min],
-    tau = N(a; last_action, diag(tau_std^2)), eta uniform on [eta_low, eta_high] (float64)."""
+    tau = N(a; last_action, diag(tau_std^2)), eta uniform on [eta_low, eta_high] (float64),
+    both densities over the action dimensions ``dims``."""
     g = np.clip(1.0 / (1.0 + np.exp(-np.asarray(logit, np.float64))), g_min, 1 - g_min)
-    a, la, s = (np.asarray(x, np.float64) for x in (action, last_action, tau_std))
+    d = list(dims)
+    a, la, s = (np.asarray(x, np.float64)[..., d] for x in (action, last_action, tau_std))
     tau = np.prod(np.exp(-0.5 * ((a - la) / s) ** 2) / (s * math.sqrt(2 * math.pi)), axis=1)
-    eta = 1.0 / np.prod(np.asarray(eta_high, np.float64) - np.asarray(eta_low, np.float64))
+    eta = 1.0 / np.prod((np.asarray(eta_high, np.float64) - np.asarray(eta_low, np.float64))[d])
     return np.clip(tau * (1 - g) / (g * eta), *rho_range)
 
 
@@ -293,7 +295,7 @@ def _disc_rho_by_hand(disc, dataset, vindex, cfg):
         logit = disc(td)["behavior_logit"].reshape(-1).double().numpy()
         disc.train(was)
     return _rho_by_hand(logit, action.numpy(), last.numpy(), cfg.tau_std, cfg.eta_low, cfg.eta_high,
-                        cfg.g_min, cfg.rho_range)
+                        cfg.g_min, cfg.rho_range, cfg.tau_dims)
 
 
 @pytest.mark.usefixtures("one_torch_thread")
@@ -326,3 +328,36 @@ def test_refresh_every_recomputes_stored_rho_during_training(tmp_path):
     assert len(stored) == cfg.warmup + k * cfg.push_per_update
     np.testing.assert_allclose(stored["rho"].numpy(), _disc_rho_by_hand(disc_k, ds, stored["vindex"], cfg),
                                rtol=2e-4)
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_tau_over_the_steering_stores_the_steering_ratio(tmp_path):
+    """algo.gvf.tau_dims=[0]: the discriminator reads the steering alone and the stored rho is
+    N(a_steer; last_steer, std^2) (1 - g) / (g / (eta_high - eta_low)_steer), by hand. The
+    proposal is 1.5 m/s wide in speed, so a density counted over both dimensions fails."""
+    import copy
+
+    from gvfrl.gvf import GVFTrainConfig, GVFTrainer
+
+    h, w, k = 12, 24, 3
+    ds = make_synthetic_dataset(120, h, w, n_bags=3, seed=6, path=tmp_path / "data")
+    cfg = GVFTrainConfig(capacity=400, warmup=48, batch_size=16, total_updates=k + 1, light=True,
+                         image_hw=(h, w), push_chunk=8, push_per_update=8, refresh_every=k, lr_behavior=3e-2,
+                         seed=3, tau_std=(0.6, 0.3), tau_dims=(0,), eta_high=(math.pi / 2, 1.5),
+                         rho_range=(0.0, 1e4))
+    trainer = GVFTrainer.offline(cfg, ds)
+    head = trainer.discriminator.module.head[0]
+    assert head.in_features == trainer.discriminator.module.encoder.out_features + 1
+    trainer.train(k)
+    disc_k = copy.deepcopy(trainer.discriminator)
+    trainer.train(1)  # refreshes every stored rho with disc_k
+    stored = trainer.replay.stored()
+    ref = _disc_rho_by_hand(disc_k, ds, stored["vindex"], cfg)
+    np.testing.assert_allclose(stored["rho"].numpy(), ref, rtol=2e-4)
+    both = _rho_by_hand(np.zeros(1), [[0.1, 0.4]], [[0.0, 0.2]], cfg.tau_std, cfg.eta_low, cfg.eta_high,
+                        cfg.g_min, cfg.rho_range)
+    one = _rho_by_hand(np.zeros(1), [[0.1, 0.4]], [[0.0, 0.2]], cfg.tau_std, cfg.eta_low, cfg.eta_high,
+                       cfg.g_min, cfg.rho_range, cfg.tau_dims)
+    assert abs(both[0] / one[0] - 1) > 0.1  # the two formulas differ on these actions
+    with pytest.raises(ValueError, match="tau_dims"):
+        GVFTrainConfig(tau_dims=(2,))

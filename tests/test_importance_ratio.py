@@ -246,3 +246,46 @@ def test_offline_replay_extend_stores_the_formula_rho_for_plain_and_mirrored_row
     plain = dict(zip(v[~flipped] >> 1, ref[~flipped]))
     assert all(abs(plain[k] - x) > 1e-3 * x for k, x in zip(v[flipped] >> 1, ref[flipped]))
     assert replay.rho_bar == pytest.approx(ref.mean(), rel=1e-4)
+
+
+class SteerOnly(nn.Module):
+    """A discriminator head reading the steering alone, as BehaviorNetwork(action_dims=[0])."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(1, 32), nn.Tanh(), nn.Linear(32, 1))
+
+    def forward(self, action):
+        return self.net(action[..., :1])
+
+
+def test_a_tau_over_the_steering_gives_the_steering_ratio_whatever_the_speed():
+    """Behavior: steer ~ N(0, 0.3^2), speed held exactly at 0.3 on 90% of the rows (an atom no
+    Gaussian tau covers), else U[0, 1]. tau sets the steering only: N(0.1, 0.1^2) around the
+    last steering. Exact answer: rho = N(a_s; 0.1, 0.1^2) / N(a_s; 0, 0.3^2) for every speed.
+    The proposal's box is 2 rad wide in steering and 3 m/s in speed, so a density counted over
+    both dimensions is off by 3, and a tau over both dimensions varies with the speed."""
+    from gvfrl.objectives import BehaviorLoss
+    torch.manual_seed(0)
+    disc = TensorDictModule(SteerOnly(), in_keys=["action"], out_keys=["behavior_logit"])
+    eta = UniformBox([-1.0, 0.0], [1.0, 3.0], dims=[0])
+    loss = BehaviorLoss(disc, eta)
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-2)
+
+    def behavior(n):
+        speed = torch.where(torch.rand(n) < 0.9, torch.full((n,), 0.3), torch.rand(n))
+        return torch.stack([0.3 * torch.randn(n), speed], -1)
+
+    for _ in range(800):
+        out = loss(TensorDict({"action": behavior(512)}, [512]))
+        optim.zero_grad()
+        out["loss_behavior"].backward()
+        optim.step()
+    steer = torch.tensor([-0.1, 0.0, 0.1, 0.2, 0.3])
+    normal = lambda x, m, s: torch.distributions.Normal(m, s).log_prob(x).exp()  # noqa: E731
+    exact = normal(steer, 0.1, 0.1) / normal(steer, 0.0, 0.3)
+    for speed in (0.3, 0.77):
+        action = torch.stack([steer, torch.full_like(steer, speed)], -1)
+        td = TensorDict({"action": action, "last_action": torch.tensor([0.1, 0.3]).expand(5, 2)}, [5])
+        rho = ImportanceRatio(disc, LastActionGaussian((0.1, 0.1), dims=[0]), eta, rho_range=(0.0, 1e3)).compute_rho(td)
+        torch.testing.assert_close(rho, exact, rtol=0.12, atol=0.0)

@@ -226,18 +226,37 @@ def test_the_long_experiment_composes_into_the_issue_scale():
     assert gvf.algo.gvf.light and e2e.algo.bcq.light and gvf.algo.gvf.data_passes == 1.7
 
 
-@pytest.mark.parametrize("ablation,experiment", [("results_correction_none", "results"),
-                                                 ("results_long_correction_none", "results_long")])
-def test_the_correction_ablation_differs_from_its_experiment_only_in_the_correction(ablation, experiment):
-    """The ablations add gvf_overrides to their experiment: the GVF-BCQ train config the
-    pipeline composes must equal the experiment's except algo.gvf.correction."""
+@pytest.mark.parametrize("ablation,experiment,field,value,default", [
+    ("results_correction_none", "results", "correction", "none", "resampling"),
+    ("results_long_correction_none", "results_long", "correction", "none", "resampling"),
+    ("results_tau_steer", "results", "tau_dims", [0], [0, 1]),
+    ("results_long_tau_steer", "results_long", "tau_dims", [0], [0, 1])])
+def test_the_gvf_variants_differ_from_their_experiment_only_in_their_field(ablation, experiment, field, value,
+                                                                           default):
+    """The variants add gvf_overrides to their experiment: the GVF-BCQ train config the
+    pipeline composes must equal the experiment's except the variant's algo.gvf field."""
     from omegaconf import OmegaConf
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         abl = compose("pipeline", overrides=[f"+experiment={ablation}"])
         base = compose("pipeline", overrides=[f"+experiment={experiment}"])
         a = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *pipeline.gvf_bcq_overrides(abl)]).algo)
         b = OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *base.train_overrides]).algo)
-    assert a["gvf"].pop("correction") == "none" and b["gvf"].pop("correction") == "resampling"
+    assert a["gvf"].pop(field) == value and b["gvf"].pop(field) == default
     assert a == b
     assert list(abl.methods) == ["gvf_bcq"] and list(abl.train_seeds) == list(base.train_seeds)
     assert list(abl.eval_roads) == list(base.eval_roads) and abl.eval_seconds == base.eval_seconds
+
+
+def test_the_prediction_check_gets_the_trained_tau(tmp_path, monkeypatch):
+    """_check_predictions passes the GVF-BCQ config's tau (std and dims, gvf_overrides
+    included) and cumulant scaling to the check."""
+    import gvfrl.evaluation.predictions as predictions
+    seen = {}
+    monkeypatch.setattr(predictions, "evaluate_predictions", lambda c, out: seen.update(cfg=c, out=out))
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("pipeline", overrides=["+experiment=results_tau_steer", "train_overrides=['algo.gvf.tau_std=[0.2,0.05]']",
+                                             "train_seeds=[0,1]"])
+        pipeline._check_predictions(cfg, tmp_path, tmp_path / "policy.pt", 1)
+    c = seen["cfg"]
+    assert list(c.tau_std) == [0.2, 0.05] and list(c.tau_dims) == [0] and c.scale_cumulant is True
+    assert c.seed == 1 and seen["out"] == tmp_path / "predictions" / "seed1"

@@ -98,7 +98,8 @@ class OnlineDDPGAgent(torch.nn.Module):
         self.gvf = None
         if self.is_gvf:
             self.predictor, self.discriminator = make_gvf_modules(
-                h, w, self.n_phi, speed_scale=self.speed_scale, light=cfg.light, channels_last=cfg.channels_last)
+                h, w, self.n_phi, speed_scale=self.speed_scale, light=cfg.light, channels_last=cfg.channels_last,
+                action_dims=list(cfg.tau_dims))
             self.predictor, self.discriminator = self.predictor.to(self.device), self.discriminator.to(self.device)
             self.psi_module = PsiModule(self.predictor, self.speed_scale)
             self.gvf = GVFLearner(cfg, self.predictor, self.discriminator, capturable=capturable)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from ..gvf.learner import GVFLearnerConfig
+from ..gvf.policies import check_dims
 from ..objectives.precision import PRECISIONS
 
 __all__ = ["DDPGAlgoConfig", "AGENTS", "PSI_MODES", "register_configs", "check_algo_config"]
@@ -28,7 +29,7 @@ class DDPGAlgoConfig(GVFLearnerConfig):
     """Hyperparameters of :func:`gvfrl.agents.ddpg_trainer.train`.
 
     The GVF learner's fields (:class:`gvfrl.gvf.learner.GVFLearnerConfig`: gammas, cumulants,
-    correction, scale_cumulant, tau_std, eta_low/high, g_min, rho_range, lr_gvf, lr_behavior,
+    correction, scale_cumulant, tau_std, tau_dims, eta_low/high, g_min, rho_range, lr_gvf, lr_behavior,
     light, channels_last, fused_adam, fuse_next, precision) are the same names as the offline
     ``algo.gvf`` section's, with the TORCS defaults below.
 
@@ -41,6 +42,8 @@ class DDPGAlgoConfig(GVFLearnerConfig):
         scale_cumulant: multiply the cumulant by (1 - gamma) [choice].
         tau_std: std of the target policy tau = N(last_action, std^2), in action units
             ([-1, 1]) [choice; the paper does not state tau].
+        tau_dims: the action dimensions tau sets, the others follow the behavior (the
+            offline ``algo.gvf.tau_dims``) [choice: both].
         eta_low, eta_high: the uniform proposal eta of the discriminator [choice: the action box].
         g_min, rho_range: discriminator clamp and rho clipping [choice].
         psi_mode: "recompute" (psi of s and s' from the current predictor at sample time,
@@ -90,6 +93,7 @@ class DDPGAlgoConfig(GVFLearnerConfig):
     cumulants: list = field(default_factory=lambda: ["alpha", "beta"])
     scale_cumulant: bool = True
     tau_std: list = field(default_factory=lambda: [0.1, 0.1])
+    tau_dims: list = field(default_factory=lambda: [0, 1])
     eta_low: list = field(default_factory=lambda: [-1.0, -1.0])
     eta_high: list = field(default_factory=lambda: [1.0, 1.0])
     g_min: float = 1e-3
@@ -167,6 +171,10 @@ def check_algo_config(cfg) -> None:
         bad("ou_sigma" if cfg.ou_sigma < 0 else "ou_theta", "must be >= 0")
     if len(cfg.tau_std) != 2 or min(cfg.tau_std) <= 0:
         bad("tau_std", "must be two positive values")
+    try:
+        check_dims(cfg.tau_dims, 2, "tau_dims")
+    except ValueError as err:
+        bad("tau_dims", str(err).split(": ", 1)[1])
     if len(cfg.eta_low) != 2 or len(cfg.eta_high) != 2 or any(h <= l for l, h in zip(cfg.eta_low, cfg.eta_high)):
         bad("eta_high", f"must be two values above eta_low {list(cfg.eta_low)}")
     if not cfg.hidden or min(cfg.hidden) < 1:

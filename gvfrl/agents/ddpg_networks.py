@@ -186,16 +186,18 @@ class ImageCritic(_ImageFeatures):
 
 
 def make_gvf_modules(height: int, width: int, n_phi: int, *, speed_scale: float, light: bool = False,
-                     channels_last: bool = True) -> tuple[TensorDictModule, TensorDictModule]:
+                     channels_last: bool = True,
+                     action_dims: Sequence[int] | None = None) -> tuple[TensorDictModule, TensorDictModule]:
     """The GVF predictor (writes ``phi``) and the behavior discriminator (``behavior_logit``).
 
     Built from :class:`gvfrl.modules.networks.GVFNetwork` / ``BehaviorNetwork`` (FC 512-384
-    head of Fig. 11a, Fig. 11b), each with its own encoder, speed normalized by ``speed_scale``.
+    head of Fig. 11a, Fig. 11b), each with its own encoder, speed normalized by ``speed_scale``;
+    the discriminator reads the action dimensions ``action_dims`` (None: all; ``algo.tau_dims``).
     """
     enc = lambda: _encoder(height, width, light, channels_last, 3)  # noqa: E731
     predictor = TensorDictModule(SpeedScaled(GVFNetwork(enc(), n_phi), speed_scale), in_keys=list(STATE_KEYS),
                                  out_keys=["phi"])
-    discriminator = TensorDictModule(SpeedScaled(BehaviorNetwork(enc(), 2), speed_scale),
+    discriminator = TensorDictModule(SpeedScaled(BehaviorNetwork(enc(), 2, action_dims=action_dims), speed_scale),
                                      in_keys=[*STATE_KEYS, "action"], out_keys=["behavior_logit"])
     return predictor, discriminator
 

@@ -16,6 +16,8 @@ A rollout starts from a :class:`SimState` (pose, speed, yaw-rate state, the labe
 waypoint, last action) and applies tau, :class:`gvfrl.gvf.policies.LastActionGaussian`:
 ``a_t ~ N(last_action, diag(std^2))``, clipped to the action box as the env clips every
 command, and the clipped action becomes the next last action (as ``JackalLaneEnv.step``).
+A tau that sets only some action dimensions (``dims``) keeps the others' last action exactly
+(:meth:`LastActionGaussian.truth_std`).
 Many rollouts run at once, vectorised over numpy arrays: :func:`jackal_step` is
 :meth:`gvfrl.sim.vehicles.Jackal.step` over arrays (the same arithmetic, tested against it),
 and the labels come from the label tracker's window search (the candidates of
@@ -178,7 +180,7 @@ class _WindowSearch:
 
 def _tau_std(tau) -> np.ndarray:
     if isinstance(tau, LastActionGaussian):
-        return tau.std.double().numpy()
+        return np.asarray(tau.truth_std(), np.float64)  # 0 on the dimensions tau leaves to the behavior
     std = np.asarray(tau, np.float64).reshape(-1)
     if std.shape != (2,) or (std < 0).any() or not np.isfinite(std).all():
         raise ValueError(f"tau: a LastActionGaussian or 2 standard deviations >= 0 (rad, m/s), "

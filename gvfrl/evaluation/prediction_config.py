@@ -61,6 +61,9 @@ class EvaluatePredictionsConfig:
         n_rollouts: tau rollouts per state.
         tau_std: tau's standard deviations (rad, m/s); must be the trained
             ``algo.gvf.tau_std``.
+        tau_dims: the action dimensions tau sets; must be the trained ``algo.gvf.tau_dims``.
+            The rollouts keep the other dimensions' last action exactly (the stand-in for
+            "as the behavior sets them", :meth:`gvfrl.gvf.policies.LastActionGaussian.truth_std`).
         scale_cumulant: (1 - gamma) cumulant scaling; must be the trained
             ``algo.gvf.scale_cumulant``.
         truncation_tol: sum K steps with gamma^K <= tol for the largest gamma.
@@ -82,6 +85,7 @@ class EvaluatePredictionsConfig:
     states: PredictionStatesConfig = field(default_factory=PredictionStatesConfig)
     n_rollouts: int = 100
     tau_std: list = field(default_factory=lambda: [0.1, 0.1])
+    tau_dims: list = field(default_factory=lambda: [0, 1])
     scale_cumulant: bool = True
     truncation_tol: float = 1e-3
     horizon: Optional[int] = None

@@ -276,7 +276,7 @@ def evaluate_predictions(cfg, out_dir) -> dict:
         bad = [n for n in cfg.plot_laps if n not in lap_names]
         if bad:
             raise ValueError(f"plot_laps: {bad} not among the laps {lap_names}")
-    tau = LastActionGaussian(list(cfg.tau_std))
+    tau = LastActionGaussian(list(cfg.tau_std), dims=list(cfg.tau_dims))
     from ..training.device import resolve_device
     predictor = load_predictor(cfg.predictor, resolve_device(cfg.device, "device"))
     names = predictor.names()
@@ -298,7 +298,8 @@ def evaluate_predictions(cfg, out_dir) -> dict:
     result = {"predictor": predictor.path, "predictions": names, "gammas": predictor.gammas,
               "n_rollouts": int(cfg.n_rollouts), "horizon_steps": int(horizon),
               "truncation_bound": dict(zip(names, map(float, tail))),
-              "tau_std": list(map(float, cfg.tau_std)), "scale_cumulant": bool(cfg.scale_cumulant),
+              "tau_std": list(map(float, cfg.tau_std)), "tau_dims": [int(d) for d in cfg.tau_dims],
+              "scale_cumulant": bool(cfg.scale_cumulant),
               "terminate_off_lane": bool(cfg.terminate_off_lane),
               "n_states": int(sum(len(x[0].states) for x in laps)),
               "seconds": time.perf_counter() - t0, "scopes": scopes}

@@ -29,7 +29,7 @@ from ..objectives.precision import precision_dtype
 from ..training.optim import make_adam
 from .policies import LastActionGaussian, UniformBox
 
-__all__ = ["GVFLearnerConfig", "GVFLearner", "LEARNER_FIELDS"]
+__all__ = ["GVFLearnerConfig", "GVFLearner", "LEARNER_FIELDS", "make_target_policy", "make_proposal"]
 
 
 @dataclass
@@ -42,6 +42,10 @@ class GVFLearnerConfig:
         correction: "resampling" [paper], "weighting" or "none".
         scale_cumulant: multiply c by (1 - gamma) [choice].
         tau_std: std of the last-action Gaussian target policy tau, in action units [choice].
+        tau_dims: the action dimensions tau sets (indices into [steer, speed]); the others
+            follow the behavior policy, so rho, tau's and eta's densities and the
+            discriminator count only these [choice: both, ``[0, 1]``; ``[0]`` keeps the
+            data's speed and corrects the steering only, docs/gvf.md].
         eta_low, eta_high: the uniform proposal eta of the discriminator [paper (Jackal):
             steer +-pi/2 rad, speed 0..1 m/s].
         g_min: discriminator output clamp [choice]; rho_range: rho clipping range [choice].
@@ -57,6 +61,7 @@ class GVFLearnerConfig:
     correction: str = "resampling"
     scale_cumulant: bool = True
     tau_std: Sequence[float] = (0.1, 0.1)
+    tau_dims: Sequence[int] = (0, 1)
     eta_low: Sequence[float] = (-math.pi / 2, 0.0)
     eta_high: Sequence[float] = (math.pi / 2, 1.0)
     g_min: float = 1e-3
@@ -79,6 +84,17 @@ def learner_config(cfg) -> GVFLearnerConfig:
     return GVFLearnerConfig(**{name: getattr(cfg, name) for name in LEARNER_FIELDS})
 
 
+def make_target_policy(cfg) -> LastActionGaussian:
+    """tau of a learner config: N(last action, tau_std^2) over ``tau_dims``."""
+    return LastActionGaussian(list(cfg.tau_std), dims=list(cfg.tau_dims))
+
+
+def make_proposal(cfg) -> UniformBox:
+    """eta of a learner config: uniform on [eta_low, eta_high], its density over ``tau_dims``
+    (the dimensions the discriminator reads)."""
+    return UniformBox(list(cfg.eta_low), list(cfg.eta_high), dims=list(cfg.tau_dims))
+
+
 class GVFLearner(torch.nn.Module):
     """Predictor and discriminator with their losses and Adam optimizers (module docstring).
 
@@ -97,8 +113,8 @@ class GVFLearner(torch.nn.Module):
         cfg = learner_config(cfg)
         self.cfg = cfg
         self.predictor, self.discriminator = predictor, discriminator
-        self.proposal = proposal if proposal is not None else UniformBox(list(cfg.eta_low), list(cfg.eta_high))
-        self.target_policy = target_policy if target_policy is not None else LastActionGaussian(list(cfg.tau_std))
+        self.proposal = proposal if proposal is not None else make_proposal(cfg)
+        self.target_policy = target_policy if target_policy is not None else make_target_policy(cfg)
         low = precision_dtype(cfg.precision)
         self.gvf_loss = GVFLoss(predictor, gammas=list(cfg.gammas), n_cumulants=len(cfg.cumulants),
                                 correction=cfg.correction, scale_cumulant=cfg.scale_cumulant,

@@ -17,6 +17,15 @@ box.
 
 All densities return log-probabilities with the action dimension summed out: an action of
 shape ``(*B, d)`` gives a log-density of shape ``(*B,)``.
+
+**A target policy over some action dimensions** (``dims``, ``algo.gvf.tau_dims``): tau may
+set only some components of the action and leave the others to the behavior policy,
+``tau(a | s) = tau_D(a_D | s) mu(a_rest | s, a_D)``. Then ``rho = tau_D(a_D | s) / mu_D(a_D | s)``
+with ``mu_D`` the behavior's marginal over ``D``: the discriminator reads ``a_D`` only
+(:class:`gvfrl.modules.networks.BehaviorNetwork`'s ``action_dims``) and tau's and eta's
+densities count ``D`` only (the ``dims`` argument of :class:`LastActionGaussian` and
+:class:`UniformBox`). Jackal: ``dims = [0]``, "keep steering as now, speed as the data's
+driver sets it" (docs/gvf.md, "How much of the data rho uses").
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ __all__ = [
     "UniformPolicy",
     "JACKAL_STEER_RANGE",
     "JACKAL_ETA_SPEED_RANGE",
+    "check_dims",
 ]
 
 #: Jackal steering range (rad), also the support of the paper's eta for steering.
@@ -85,6 +95,21 @@ def _check_action(action: torch.Tensor, dim: int, owner: str) -> None:
         )
 
 
+def check_dims(dims, action_dim: int, owner: str) -> list[int] | None:
+    """``dims`` (action dimensions a density counts) as a sorted list, or None for all of them.
+
+    Raises ValueError naming ``owner`` unless ``dims`` is non-empty, without repeats, and every
+    entry lies in ``range(action_dim)``.
+    """
+    if dims is None:
+        return None
+    out = [int(d) for d in dims]
+    if not out or len(set(out)) != len(out) or any(d < 0 or d >= action_dim for d in out):
+        raise ValueError(f"{owner}: dims must be distinct action indices in 0..{action_dim - 1} "
+                         f"(e.g. [0] for the steering alone), got {list(dims)!r}")
+    return None if len(out) == action_dim else sorted(out)
+
+
 def _gaussian_log_prob(action: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
     z = (action - mean) / std
     return (-0.5 * z.pow(2) - std.log() - 0.5 * _LOG_2PI).sum(-1)
@@ -99,9 +124,12 @@ class UniformBox:
     Args:
         low: lower corner, one value per action dimension (action units).
         high: upper corner, strictly above ``low``.
+        dims: the action dimensions the density counts (None: all); samples have every
+            dimension. With ``dims`` the density is that of the box's marginal over ``dims``,
+            for a discriminator that reads only those (module docstring).
     """
 
-    def __init__(self, low: Sequence[float], high: Sequence[float]) -> None:
+    def __init__(self, low: Sequence[float], high: Sequence[float], dims: Sequence[int] | None = None) -> None:
         self.low = _as_vector(low, "UniformBox.low")
         self.high = _as_vector(high, "UniformBox.high")
         if self.low.shape != self.high.shape:
@@ -110,7 +138,9 @@ class UniformBox:
             )
         if not (self.high > self.low).all():
             raise ValueError(f"UniformBox: high {high!r} must exceed low {low!r} everywhere")
-        self._log_volume = float((self.high - self.low).log().sum())
+        self.dims = check_dims(dims, self.low.numel(), "UniformBox")
+        counted = slice(None) if self.dims is None else self.dims
+        self._log_volume = float((self.high - self.low)[counted].log().sum())
 
     @classmethod
     def jackal(cls) -> "UniformBox":
@@ -131,15 +161,19 @@ class UniformBox:
         return self.low + (self.high - self.low) * u
 
     def log_prob(self, action: torch.Tensor, tensordict: TensorDictBase | None = None) -> torch.Tensor:
-        """``-log(volume)`` inside the box (boundary included), ``-inf`` outside."""
+        """``-log(volume)`` inside the box (boundary included), ``-inf`` outside (both over
+        ``dims`` only when given)."""
         _check_action(action, self.action_dim, "UniformBox.log_prob")
         low, high = self.low.to(action), self.high.to(action)
+        if self.dims is not None:
+            action, low, high = action[..., self.dims], low[self.dims], high[self.dims]
         inside = ((action >= low) & (action <= high)).all(-1)
         out = torch.full(inside.shape, -self._log_volume, dtype=action.dtype, device=action.device)
         return out.masked_fill(~inside, -math.inf)
 
     def __repr__(self) -> str:
-        return f"UniformBox(low={self.low.tolist()}, high={self.high.tolist()})"
+        dims = "" if self.dims is None else f", dims={self.dims}"
+        return f"UniformBox(low={self.low.tolist()}, high={self.high.tolist()}{dims})"
 
 
 class Gaussian:
@@ -189,13 +223,18 @@ class LastActionGaussian:
         std: standard deviation per action dimension (Jackal: rad for steering, m/s for
             target speed). Default ``(0.1, 0.1)``, a choice.
         last_action_key: the tensordict key holding the previous action.
+        dims: the action dimensions tau sets (None: all); the density counts only these, and
+            the others follow the behavior policy (module docstring). ``std`` still has one
+            value per action dimension.
     """
 
-    def __init__(self, std: Sequence[float] = (0.1, 0.1), last_action_key="last_action") -> None:
+    def __init__(self, std: Sequence[float] = (0.1, 0.1), last_action_key="last_action",
+                 dims: Sequence[int] | None = None) -> None:
         self.std = _as_vector(std, "LastActionGaussian.std")
         if not (self.std > 0).all():
             raise ValueError(f"LastActionGaussian: std must be > 0, got {std!r}")
         self.last_action_key = last_action_key
+        self.dims = check_dims(dims, self.std.numel(), "LastActionGaussian")
 
     def log_prob(self, action: torch.Tensor, tensordict: TensorDictBase) -> torch.Tensor:
         """log N(action; tensordict[last_action_key], std^2), summed over action dims."""
@@ -211,10 +250,24 @@ class LastActionGaussian:
                 f"LastActionGaussian.log_prob: {self.last_action_key!r} has shape "
                 f"{tuple(last.shape)}, action has shape {tuple(action.shape)}"
             )
-        return _gaussian_log_prob(action, last.to(action), self.std.to(action))
+        last, std = last.to(action), self.std.to(action)
+        if self.dims is not None:
+            action, last, std = action[..., self.dims], last[..., self.dims], std[self.dims]
+        return _gaussian_log_prob(action, last, std)
+
+    def truth_std(self) -> list[float]:
+        """The per-step action noise of a rollout of this tau in the prediction check: ``std``
+        on ``dims``, 0 (the last action kept exactly) on the dimensions left to the behavior.
+        For the Jackal's random walk, which holds its speed exactly on 88% of the steps and
+        otherwise moves it by ~0.02 m/s, a held speed is the check's stand-in for "speed as the
+        behavior sets it" (docs/gvf.md)."""
+        if self.dims is None:
+            return self.std.tolist()
+        return [float(s) if i in self.dims else 0.0 for i, s in enumerate(self.std.tolist())]
 
     def __repr__(self) -> str:
-        return f"LastActionGaussian(std={self.std.tolist()}, last_action_key={self.last_action_key!r})"
+        dims = "" if self.dims is None else f", dims={self.dims}"
+        return f"LastActionGaussian(std={self.std.tolist()}, last_action_key={self.last_action_key!r}{dims})"
 
 
 class FixedAction:

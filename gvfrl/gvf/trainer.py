@@ -40,8 +40,8 @@ from ..objectives.precision import precision_dtype
 from ..training import (NonFiniteLossError, RunLoop, compile_step, generator_state, make_adam, restore_generator,
                         seed_everything)
 from .feeders import OfflineFeeder
-from .learner import GVFLearner, GVFLearnerConfig
-from .policies import LastActionGaussian, UniformBox
+from .learner import GVFLearner, GVFLearnerConfig, make_proposal, make_target_policy
+from .policies import check_dims
 
 __all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
 
@@ -135,6 +135,7 @@ class GVFTrainConfig(GVFLearnerConfig):
                              f"must stay 1 (got {self.push_per_update}); set one of the two")
         if self.correction not in ("resampling", "weighting", "none"):
             raise ValueError(f"GVFTrainConfig.correction must be resampling/weighting/none, got {self.correction!r}")
+        check_dims(self.tau_dims, len(self.tau_std), "GVFTrainConfig.tau_dims")
 
 
 class GVFTrainer(RunLoop):
@@ -183,7 +184,7 @@ class GVFTrainer(RunLoop):
         self.feeder = feeder
         self.predictor = predictor.to(self.device)
         self.discriminator = discriminator.to(self.device)
-        self.proposal = proposal if proposal is not None else UniformBox(config.eta_low, config.eta_high)
+        self.proposal = proposal if proposal is not None else make_proposal(config)
         self.learner = GVFLearner(config, self.predictor, self.discriminator, proposal=self.proposal,
                                   capturable=cudagraphs)
         self.gvf_loss, self.behavior_loss = self.learner.gvf_loss, self.learner.behavior_loss
@@ -235,11 +236,12 @@ class GVFTrainer(RunLoop):
         if predictor is None:
             predictor = make_gvf_predictor(h, w, n_phi, light=config.light, channels_last=config.channels_last)
         if discriminator is None:
-            discriminator = make_behavior_discriminator(h, w, light=config.light, channels_last=config.channels_last)
-        proposal = UniformBox(config.eta_low, config.eta_high)
+            discriminator = make_behavior_discriminator(h, w, light=config.light, channels_last=config.channels_last,
+                                                        action_dims=list(config.tau_dims))
+        proposal = make_proposal(config)
         importance = ImportanceRatio(
             discriminator,
-            target_policy if target_policy is not None else LastActionGaussian(config.tau_std),
+            target_policy if target_policy is not None else make_target_policy(config),
             proposal,
             g_min=config.g_min,
             rho_range=config.rho_range,

@@ -225,13 +225,20 @@ class BehaviorNetwork(nn.Module):
         encoder: an :class:`ImageStateEncoder` (its own, not shared with the predictor).
         action_dim: action length (2).
         hidden: hidden layer sizes (choice: (512, 256)).
+        action_dims: the action dimensions the head reads (None: all). With ``[0]`` g
+            estimates the behavior's marginal over steering, for a target policy that sets the
+            steering only (``algo.gvf.tau_dims``, :mod:`gvfrl.gvf.policies`).
     """
 
-    def __init__(self, encoder: ImageStateEncoder, action_dim: int = 2, hidden: Sequence[int] = (512, 256)) -> None:
+    def __init__(self, encoder: ImageStateEncoder, action_dim: int = 2, hidden: Sequence[int] = (512, 256),
+                 action_dims: Sequence[int] | None = None) -> None:
         super().__init__()
+        from ..gvf.policies import check_dims
         self.encoder = encoder
         self.action_dim = action_dim
-        self.head = mlp([encoder.out_features + action_dim, *hidden, 1])
+        self.action_dims = check_dims(action_dims, action_dim, "BehaviorNetwork")
+        read = action_dim if self.action_dims is None else len(self.action_dims)
+        self.head = mlp([encoder.out_features + read, *hidden, 1])
 
     def forward(
         self, pixels: torch.Tensor, speed: torch.Tensor, last_action: torch.Tensor, action: torch.Tensor
@@ -242,6 +249,8 @@ class BehaviorNetwork(nn.Module):
                 f"BehaviorNetwork: 'action' must have {self.action_dim} values, got {tuple(action.shape)}"
             )
         features = self.encoder(pixels, speed, last_action)
+        if self.action_dims is not None:
+            action = action[..., self.action_dims]
         return self.head(torch.cat([features, action.to(features.dtype)], dim=-1))
 
 
@@ -281,9 +290,11 @@ def make_behavior_discriminator(
     light: bool = False,
     channels_last: bool = True,
     out_key: str = "behavior_logit",
+    action_dims: Sequence[int] | None = None,
 ) -> TensorDictModule:
-    """The behavior discriminator as a TensorDictModule writing one logit (*B, 1)."""
-    net = BehaviorNetwork(_encoder(height, width, light, channels_last), action_dim)
+    """The behavior discriminator as a TensorDictModule writing one logit (*B, 1); it reads the
+    action dimensions ``action_dims`` (None: all)."""
+    net = BehaviorNetwork(_encoder(height, width, light, channels_last), action_dim, action_dims=action_dims)
     return TensorDictModule(net, in_keys=[*STATE_KEYS, "action"], out_keys=[out_key])
 
 
