@@ -361,3 +361,6 @@ def test_a_tau_over_the_steering_stores_the_steering_ratio(tmp_path):
     assert abs(both[0] / one[0] - 1) > 0.1  # the two formulas differ on these actions
     with pytest.raises(ValueError, match="tau_dims"):
         GVFTrainConfig(tau_dims=(2,))
+    from gvfrl.modules.networks import make_behavior_discriminator
+    with pytest.raises(ValueError, match=r"reads action dimensions all but tau_dims is \[0\]"):
+        GVFTrainer.offline(cfg, ds, discriminator=make_behavior_discriminator(h, w, light=True))

@@ -23,11 +23,12 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 
 from ..data.importance import ImportanceRatio
+from ..modules.networks import BehaviorNetwork
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
 from ..objectives.precision import precision_dtype
 from ..training.optim import make_adam
-from .policies import LastActionGaussian, UniformBox
+from .policies import LastActionGaussian, UniformBox, check_dims
 
 __all__ = ["GVFLearnerConfig", "GVFLearner", "LEARNER_FIELDS", "make_target_policy", "make_proposal"]
 
@@ -95,6 +96,17 @@ def make_proposal(cfg) -> UniformBox:
     return UniformBox(list(cfg.eta_low), list(cfg.eta_high), dims=list(cfg.tau_dims))
 
 
+def check_discriminator_dims(discriminator: torch.nn.Module, cfg) -> None:
+    """Raises ValueError if a :class:`BehaviorNetwork` inside ``discriminator`` reads other action
+    dimensions than ``cfg.tau_dims`` (its ratio would then not be tau's)."""
+    want = check_dims(cfg.tau_dims, len(cfg.tau_std), "tau_dims")
+    for module in discriminator.modules():
+        if isinstance(module, BehaviorNetwork) and module.action_dims != want:
+            raise ValueError(f"the behavior discriminator reads action dimensions "
+                             f"{module.action_dims or 'all'} but tau_dims is {list(cfg.tau_dims)}: build it with "
+                             f"action_dims=tau_dims (make_behavior_discriminator(..., action_dims=...))")
+
+
 class GVFLearner(torch.nn.Module):
     """Predictor and discriminator with their losses and Adam optimizers (module docstring).
 
@@ -113,6 +125,7 @@ class GVFLearner(torch.nn.Module):
         cfg = learner_config(cfg)
         self.cfg = cfg
         self.predictor, self.discriminator = predictor, discriminator
+        check_discriminator_dims(discriminator, cfg)
         self.proposal = proposal if proposal is not None else make_proposal(cfg)
         self.target_policy = target_policy if target_policy is not None else make_target_policy(cfg)
         low = precision_dtype(cfg.precision)
