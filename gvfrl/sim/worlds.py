@@ -9,7 +9,7 @@ Schema (keys marked * are required)::
 
     name*: rectangle                  # must match the file name
     world*: jackal | torcs
-    split*: train | test
+    split*: train | validation | test  # validation: for choices, never trained or reported on
     shape*: circle | spline | polygon # polygon: straight segments, sharp or rounded corners
     control_points: [[x, y], ...]     # m, spline/polygon; >= 3
     center: [x, y]                    # m, circle
@@ -135,6 +135,8 @@ class RoadSpec:
         return m.gaps > 0 or m.fade > 0 or m.distractors > 0
 
 
+#: the splits a world file may declare: training, validation (choices are made on it), test
+SPLITS = ("train", "validation", "test")
 _REQUIRED = {"name", "world", "split", "shape", "lane_width", "surface"}
 _TOP_KEYS = set(RoadSpec.__dataclass_fields__) - {"path"}
 _MARK_KEYS = set(MarkingSpec.__dataclass_fields__)
@@ -174,8 +176,8 @@ def load_road_spec(path) -> RoadSpec:
         raise _err(path, "name", f"{raw['name']!r} must match the file name {path.stem!r}")
     if raw["world"] not in WORLD_SCALES:
         raise _err(path, "world", f"{raw['world']!r} not one of {sorted(WORLD_SCALES)}")
-    if raw["split"] not in ("train", "test"):
-        raise _err(path, "split", f"{raw['split']!r} not one of ['test', 'train']")
+    if raw["split"] not in SPLITS:
+        raise _err(path, "split", f"{raw['split']!r} not one of {sorted(SPLITS)}")
     if raw["shape"] not in ("circle", "spline", "polygon"):
         raise _err(path, "shape", f"{raw['shape']!r} not one of ['circle', 'polygon', 'spline']")
     kw = dict(raw)
