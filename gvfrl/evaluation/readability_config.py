@@ -1,0 +1,98 @@
+"""Structured config of ``python -m gvfrl.readability`` (stored as ``readability_schema``).
+
+``conf/readability.yaml`` is validated against it: a misspelt key or a wrong type stops the app
+naming the field. The values the issue leaves open are choices, documented in
+docs/evaluation.md ("Can the predictions be read?").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+from omegaconf import MISSING
+
+__all__ = ["ReadabilityConfig", "register_readability_config", "check_readability_config"]
+
+
+@dataclass
+class ReadabilityConfig:
+    """``python -m gvfrl.readability``: supervised regressors of the GVF targets.
+
+    Args:
+        dataset: the processed dataset of the training roads (``python -m gvfrl.process``);
+            the last ``holdout_fraction`` of each bag is held out.
+        eval_datasets: processed datasets of other roads (validation, test): every row scored.
+        gammas: the continuations of the return targets (the GVF's; the Jackal default).
+        scale_cumulant: (1 - gamma) scaling of the returns (the GVF's ``scale_cumulant``).
+        truncation_tol: a return is scored if its segment goes on for gamma^K <= tol steps.
+        holdout_fraction: share of each training bag held out (its end).
+        gap_steps: rows before the held-out part left out of training (10 Hz steps).
+        fractions: the data-size curve: first share of each bag's training rows per model.
+        light: the light extractor (as the results' GVF, ``algo.gvf.light``) or paper-sized.
+        steps, batch_size, lr: Adam updates of each model (the same for every fraction).
+        flip: the paper's flip augmentation (half of each batch mirrored).
+        gvf_predictor: a ``predictor.pt`` or GVF-BCQ ``policy.pt`` scored on the same rows
+            (its predictions against the data's returns at its gammas), or null.
+        seed: seed of the batches and the initial weights.
+        threads: torch CPU threads (0 = torch's default).
+        out_dir: output folder; null = Hydra's run folder.
+        plots: write ``readability.png``.
+        progress: tqdm bar over each model's updates.
+    """
+
+    dataset: str = MISSING
+    eval_datasets: list = field(default_factory=list)
+    gammas: list = field(default_factory=lambda: [0.0, 0.5, 0.9, 0.95])
+    scale_cumulant: bool = True
+    truncation_tol: float = 1e-3
+    holdout_fraction: float = 0.15
+    gap_steps: int = 20
+    fractions: list = field(default_factory=lambda: [0.125, 0.25, 0.5, 1.0])
+    light: bool = True
+    steps: int = 3000
+    batch_size: int = 64
+    lr: float = 3e-4
+    flip: bool = True
+    gvf_predictor: Optional[str] = None
+    seed: int = 0
+    threads: int = 0
+    out_dir: Optional[str] = None
+    plots: bool = True
+    progress: bool = True
+
+
+def check_readability_config(cfg) -> None:
+    """Raises ValueError naming the field (``readability.<field> = <value>: <why>``)."""
+    def bad(name, why):
+        raise ValueError(f"readability.{name} = {getattr(cfg, name)!r}: {why}")
+
+    if not list(cfg.gammas) or any(not 0.0 <= float(g) < 1.0 for g in cfg.gammas):
+        bad("gammas", "need at least one gamma, each in [0, 1)")
+    if not list(cfg.fractions) or any(not 0.0 < float(f) <= 1.0 for f in cfg.fractions):
+        bad("fractions", "need at least one fraction, each in (0, 1]")
+    if not 0.0 < cfg.holdout_fraction < 1.0:
+        bad("holdout_fraction", "must lie in (0, 1)")
+    if cfg.gap_steps < 0:
+        bad("gap_steps", "must be >= 0")
+    if not 0.0 < cfg.truncation_tol < 1.0:
+        bad("truncation_tol", "must lie in (0, 1)")
+    for name in ("steps", "batch_size"):
+        if getattr(cfg, name) < 1:
+            bad(name, "must be >= 1")
+    if cfg.lr <= 0:
+        bad("lr", "must be > 0")
+
+
+_REGISTERED = False
+
+
+def register_readability_config():
+    """Store ``readability_schema`` in Hydra's ConfigStore (idempotent)."""
+    global _REGISTERED
+    from hydra.core.config_store import ConfigStore
+    cs = ConfigStore.instance()
+    if not _REGISTERED:
+        cs.store(name="readability_schema", node=ReadabilityConfig)
+        _REGISTERED = True
+    return cs

@@ -1,0 +1,167 @@
+"""One readability run (``python -m gvfrl.readability``): the data-size curve, scored per road.
+
+Writes to the output folder:
+
+* ``readability.csv``: one line per model (``supervised`` or ``gvf``), data fraction, scope,
+  road (``all`` = the scope's rows pooled) and target: n, corr, rank_corr, mae, true_std;
+* ``readability.json``: the config, row counts and the pooled scores of every model;
+* ``readability.png``: correlation against training rows, one panel per target, one line per
+  scope (the GVF's scores as single points at the full data).
+
+Scopes: ``train-heldout`` (the held-out end of each training bag) and, for the rows of the
+``eval_datasets``, the road's split in ``envs/jackal`` (``validation``, ``test``, ``test-D``
+for damaged markings, ``train`` for fresh laps of a training road, ``other`` for a road
+without a world file, e.g. a user's own bags).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .readability import (ReadabilityData, fit_regressor, predict_targets, prefix_rows, score,
+                          split_rows, target_names)
+from .readability_config import check_readability_config
+
+__all__ = ["road_scope", "run_readability", "CSV_COLUMNS"]
+
+CSV_COLUMNS = ["model", "fraction", "n_train_rows", "scope", "road", "target", "n", "corr",
+               "rank_corr", "mae", "true_std"]
+
+
+def road_scope(road: str, world: str = "jackal") -> str:
+    """The split of a road of ``envs/<world>`` (``test-D`` if its markings are damaged), or
+    ``other`` when no world file defines it."""
+    from ..sim.worlds import ENVS_DIR, WorldFileError, load_road_spec
+    path = Path(ENVS_DIR) / world / f"{road}.yaml"
+    if not path.is_file():
+        return "other"
+    try:
+        spec = load_road_spec(path)
+    except WorldFileError:
+        return "other"
+    return f"{spec.split}-D" if spec.base else spec.split
+
+
+def _load(path: str, cfg) -> ReadabilityData:
+    from ..data.dataset import open_dataset
+    td, meta = open_dataset(path)
+    return ReadabilityData.from_dataset(td, meta, [float(g) for g in cfg.gammas],
+                                        scale=cfg.scale_cumulant, tol=cfg.truncation_tol)
+
+
+def _score_rows(pred: np.ndarray, data: ReadabilityData, rows: np.ndarray, scope_of, names, cols):
+    """Score lines (scope, road, target, metrics) of predictions ``pred`` (len(rows), len(cols))
+    against ``data``'s targets ``cols``: per road and pooled per scope."""
+    out = []
+    roads = data.road[rows]
+    scopes = np.array([scope_of(r) for r in roads], dtype=object)
+    groups = [(s, "all", scopes == s) for s in dict.fromkeys(scopes)]
+    groups += [(scope_of(r), r, roads == r) for r in dict.fromkeys(roads)]
+    true, valid = data.targets[rows].numpy(), data.valid[rows].numpy()
+    for scope, road, sel in groups:
+        for k, (name, j) in enumerate(zip(names, cols)):
+            m = sel & valid[:, j]
+            out.append({"scope": scope, "road": road, "target": name,
+                        **score(pred[m, k], true[m, j])})
+    return out
+
+
+def run_readability(cfg, out_dir) -> dict:
+    """Train the data-size curve's regressors, score them (and ``gvf_predictor``); write the
+    outputs. Returns the JSON summary."""
+    from tqdm.auto import tqdm
+
+    check_readability_config(cfg)
+    if cfg.threads > 0:
+        torch.set_num_threads(int(cfg.threads))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    gammas = [float(g) for g in cfg.gammas]
+    names = target_names(gammas)
+    train = _load(cfg.dataset, cfg)
+    train_rows, held_rows = split_rows(train.bag_id, cfg.holdout_fraction, cfg.gap_steps)
+    evals = [(str(p), _load(str(p), cfg)) for p in cfg.eval_datasets]
+    scopes: dict = {}
+
+    def scope_of(road, heldout=False):
+        if heldout:
+            return "train-heldout"
+        if road not in scopes:
+            scopes[road] = road_scope(road)
+        return scopes[road]
+
+    targets = [(train, held_rows, lambda r: scope_of(r, True))]
+    targets += [(d, np.arange(len(d)), scope_of) for _, d in evals]
+    lines = []
+    all_cols = list(range(len(names)))
+    fractions = sorted(float(f) for f in cfg.fractions)
+    for f in tqdm(fractions, desc="readability: data sizes", disable=not cfg.progress):
+        rows = prefix_rows(train_rows, train.bag_id, f)
+        net, mean, std = fit_regressor(train, rows, steps=cfg.steps, batch_size=cfg.batch_size,
+                                       lr=cfg.lr, light=cfg.light, flip=cfg.flip, seed=cfg.seed,
+                                       progress=cfg.progress, desc=f"fraction {f:g}")
+        for data, score_rows, sc in targets:
+            pred = predict_targets(net, mean, std, data, score_rows)
+            for line in _score_rows(pred, data, score_rows, sc, names, all_cols):
+                lines.append({"model": "supervised", "fraction": f, "n_train_rows": len(rows), **line})
+    gvf_info = None
+    if cfg.gvf_predictor:
+        lines_gvf, gvf_info = _score_gvf(cfg, targets, names)
+        lines += [{"model": "gvf", "fraction": 1.0, "n_train_rows": len(train_rows), **ln} for ln in lines_gvf]
+    _write_csv(out / "readability.csv", lines)
+    summary = {
+        "dataset": str(cfg.dataset), "eval_datasets": [p for p, _ in evals],
+        "rows": {"train": int(len(train_rows)), "train_heldout": int(len(held_rows)),
+                 **{p: len(d) for p, d in evals}},
+        "targets": names, "gvf_predictor": gvf_info,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "config": {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in _plain(cfg).items()},
+        "pooled": [ln for ln in lines if ln["road"] == "all"],
+    }
+    (out / "readability.json").write_text(json.dumps(summary, indent=1))
+    if cfg.plots:
+        from .readability_plots import plot_readability
+        plot_readability(lines, names, out / "readability.png")
+    return summary
+
+
+def _score_gvf(cfg, targets, names):
+    """The GVF predictor's phi against the data's returns of the same names (alpha@g, beta@g)."""
+    from .predictions import load_predictor, predict
+    pred = load_predictor(cfg.gvf_predictor)
+    phi_names = pred.names()
+    common = [(k, names.index(n)) for k, n in enumerate(phi_names) if n in names]
+    if not common:
+        raise ValueError(f"readability.gvf_predictor = {cfg.gvf_predictor!r}: its predictions "
+                         f"{phi_names} share no gamma with readability.gammas {list(cfg.gammas)}")
+    lines = []
+    for data, rows, sc in targets:
+        obs = {"pixels": data.pixels[rows].numpy(), "speed": data.speed[rows].numpy(),
+               "last_action": data.last_action[rows].numpy()}
+        phi = predict(pred, obs)[:, [k for k, _ in common]]
+        lines += _score_rows(phi, data, rows, sc, [names[j] for _, j in common], [j for _, j in common])
+    return lines, {"path": str(cfg.gvf_predictor), "gammas": pred.gammas}
+
+
+def _plain(cfg) -> dict:
+    try:
+        from omegaconf import OmegaConf
+        return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(vars(cfg))
+    except ImportError:  # pragma: no cover
+        return dict(vars(cfg))
+
+
+def _write_csv(path: Path, lines) -> None:
+    with open(path, "w", newline="") as fd:
+        w = csv.DictWriter(fd, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        for ln in lines:
+            w.writerow({k: ("" if ln.get(k) is None else (round(ln[k], 5) if isinstance(ln[k], float) else ln[k]))
+                        for k in CSV_COLUMNS})
