@@ -14,11 +14,12 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from .schema import section_schema
+from .sim.camera import JACKAL_CAMERA, CameraModel
 from .sim.scene import SceneConfig
 
 
-__all__ = ["JackalEnvConfig", "TorcsEnvConfig", "EffectsConfig", "SceneSchema",
-           "register_configs", "make_env_from_config"]
+__all__ = ["JackalEnvConfig", "TorcsEnvConfig", "EffectsConfig", "SceneSchema", "CameraSchema",
+           "camera_model", "register_configs", "make_env_from_config"]
 
 
 @dataclass
@@ -47,6 +48,30 @@ SceneSchema = section_schema("SceneSchema", SceneConfig, exclude=(), extra=[("en
                              module=__name__, doc="The env's ``scene`` section (see the comment above it).")
 
 
+#: The Jackal camera's lens and mount (:class:`gvfrl.sim.camera.CameraModel`: focal length f
+#: px on the 1920x1080 sensor, division-model k1, mount_height m, pitch rad down, mount_x m ahead
+#: of the base's centre, max_range m), generated from it: its defaults are the simulator's
+#: (docs/simulator.md, "Camera"). The sensor size is fixed (the appendix's crop is defined on it).
+CameraSchema = section_schema("CameraSchema", CameraModel, exclude=("width", "height"), module=__name__,
+                              doc="A Jackal ``camera`` section (see the comment above it).")
+
+
+def camera_model(section) -> CameraModel:
+    """The :class:`CameraModel` of a ``camera`` config section (None: the default camera);
+    raises ValueError naming the field for a non-physical value."""
+    if section is None:
+        return JACKAL_CAMERA
+    import dataclasses
+    kw = {f.name: float(getattr(section, f.name)) for f in dataclasses.fields(CameraModel)
+          if f.name not in ("width", "height")}
+    for name in ("f", "mount_height", "max_range"):
+        if kw[name] <= 0:
+            raise ValueError(f"camera.{name} = {kw[name]}: must be > 0")
+    if not 0.0 < kw["pitch"] < 1.5:
+        raise ValueError(f"camera.pitch = {kw['pitch']}: must lie in (0, 1.5) rad (a downward tilt)")
+    return dataclasses.replace(JACKAL_CAMERA, **kw)
+
+
 @dataclass
 class JackalEnvConfig:
     """``gvfrl/JackalLane-v0`` (see :class:`gvfrl.envs.JackalLaneEnv`); lengths m, speeds m/s."""
@@ -68,6 +93,7 @@ class JackalEnvConfig:
     policy_sampling: str = "nearest"  # policy render texture lookup: nearest | linear
     effects: EffectsConfig = field(default_factory=EffectsConfig)
     scene: SceneSchema = field(default_factory=SceneSchema)
+    camera: CameraSchema = field(default_factory=CameraSchema)
 
 
 @dataclass
@@ -124,7 +150,7 @@ def make_env_from_config(cfg, **overrides):
                   random_start=cfg.random_start, effects=_effects(cfg),
                   actuation_noise=cfg.actuation_noise, low_dim=cfg.low_dim,
                   supersample=cfg.supersample, policy_sampling=cfg.policy_sampling,
-                  scene=_scene(cfg))
+                  scene=_scene(cfg), camera=camera_model(getattr(cfg, "camera", None)))
         kw.update(overrides)
         return JackalLaneEnv(**kw)
     if cfg.world == "torcs":

@@ -27,6 +27,8 @@ import hydra
 from hydra import compose
 from omegaconf import DictConfig, OmegaConf
 
+from .config import CameraSchema
+
 __all__ = ["PipelineConfig", "run_pipeline"]
 
 
@@ -45,6 +47,9 @@ class PipelineConfig:
     train_roads: List[str] = field(default_factory=lambda: ["circle", "kidney", "serpent"])
     directions: List[str] = field(default_factory=lambda: ["ccw", "cw"])
     seconds_per_bag: float = 45.0
+    # the simulated camera of the bags, of the evaluations and of the prediction check (one
+    # value for all three: a policy is evaluated through the camera its data was recorded with)
+    camera: CameraSchema = field(default_factory=CameraSchema)
     # train (overrides of conf/train.yaml, e.g. "algo.gvf.total_updates=4000")
     train_overrides: List[str] = field(default_factory=list)
     e2e_overrides: List[str] = field(default_factory=list)  # for algo=e2e_bcq
@@ -98,6 +103,13 @@ def _compose(name: str, values: dict, *, choices=(), overrides=()) -> DictConfig
     return c
 
 
+def _camera(cfg, prefix: str) -> dict:
+    """The pipeline's ``camera`` section as ``{"<prefix>.<field>": value}`` (set into a stage's
+    config key by key, so that its schema checks each value)."""
+    cam = OmegaConf.to_container(cfg.camera) if OmegaConf.is_config(cfg.camera) else dict(vars(cfg.camera))
+    return {f"{prefix}.{k}": v for k, v in cam.items()}
+
+
 def _stage(name: str) -> None:
     print(f"\n=== gvfrl.pipeline: {name} ===", flush=True)
 
@@ -111,7 +123,8 @@ def _collect(cfg, out: Path) -> Path:
     if bags.exists():  # an interrupted collection: its last bag may be partial
         shutil.rmtree(bags)
     c = _compose("collect", {"out": bags, "roads": list(cfg.train_roads), "directions": list(cfg.directions),
-                             "seconds_per_bag": cfg.seconds_per_bag, "seed": cfg.seed, "progress": cfg.progress})
+                             "seconds_per_bag": cfg.seconds_per_bag, "seed": cfg.seed, "progress": cfg.progress,
+                             **_camera(cfg, "camera")})
     collect(OmegaConf.to_object(c))
     (bags / "DONE").write_text("complete\n")
     return bags
@@ -179,7 +192,8 @@ def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
     c = _compose("evaluate_predictions", {"predictor": policy, "out_dir": pdir, "progress": cfg.progress,
                                           "device": cfg.device, "tau_std": list(gvf.tau_std),
                                           "tau_dims": list(gvf.tau_dims),
-                                          "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed})
+                                          "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed,
+                                          **_camera(cfg, "env.camera")})
     evaluate_predictions(c, pdir)
     return pdir
 
@@ -220,7 +234,7 @@ def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
                       "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
                       "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
                       "seed": cfg.seed if seed is None else seed, "workers": cfg.workers,
-                      "progress": cfg.progress}
+                      "progress": cfg.progress, **_camera(cfg, "env.camera")}
             if group == "checkpoint":
                 values.update({"policy.path": policies[method, seed], "policy.device": cfg.device})
             evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)

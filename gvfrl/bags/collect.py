@@ -145,8 +145,10 @@ def collect_bag(job: BagJob, cfg: CollectConfig, waypoints: np.ndarray, out: Pat
 
     t_start = time.perf_counter()
     rng = np.random.default_rng(job.seed)
+    from gvfrl.config import camera_model
     env = JackalLaneEnv(road=job.road, direction=job.direction, carpet=job.carpet, max_speed=cfg.max_speed,
-                        time_limit=job.seconds + 10.0, random_start=cfg.random_start)
+                        time_limit=job.seconds + 10.0, random_start=cfg.random_start,
+                        camera=camera_model(getattr(cfg, "camera", None)))
     env.reset(seed=job.seed)
     sim = env.sim
     wp = waypoints if job.direction == "ccw" else waypoints[::-1].copy()

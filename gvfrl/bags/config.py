@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
+from ..config import CameraSchema
+
 __all__ = [
     "FieldMap",
     "StreamConfig",
@@ -340,9 +342,12 @@ class CollectConfig:
             ``random_start``); False starts at the road's first point, centred.
         truth: also write ``<bag>.truth.npz`` (the simulator's true alpha, beta, speed per step).
         seed: master seed.
+        camera: the simulated camera's lens and mount (:data:`gvfrl.config.CameraSchema`);
+            recorded in ``collect_summary.json``; evaluate with the same ``env.camera``.
     """
 
     bags: BagTopicsConfig = field(default_factory=BagTopicsConfig)
+    camera: CameraSchema = field(default_factory=CameraSchema)
     localization: LocalizationNoiseConfig = field(default_factory=LocalizationNoiseConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -417,7 +422,12 @@ def validate_process(cfg: ProcessConfig) -> None:
 
 def validate_collect(cfg: CollectConfig) -> None:
     """Range checks of a :class:`CollectConfig` (a ValueError names the field)."""
+    from ..config import camera_model
     _validate_topics(cfg.bags)
+    try:
+        camera_model(cfg.camera)
+    except ValueError as err:
+        raise ValueError(f"config field {err}") from None
     if cfg.format not in ("ros1", "ros2_sqlite3", "ros2_mcap"):
         raise _err("format", cfg.format, "must be ros1, ros2_sqlite3 or ros2_mcap")
     for d in cfg.directions:
