@@ -162,13 +162,26 @@ def gvf_bcq_overrides(cfg) -> list[str]:
     return [*cfg.train_overrides, *cfg.gvf_overrides]
 
 
+#: per learned method: its training folder under ``<out>`` and its stage title
+TRAIN_DIRS = {"gvf_bcq": "train", "e2e_bcq": "train_e2e", "lowdim_bcq": "train_lowdim"}
+_TRAIN_TITLES = {"gvf_bcq": "GVF predictions, then BCQ on psi", "e2e_bcq": "E2E-BCQ on pixels",
+                 "lowdim_bcq": "the oracle, BCQ on the true alpha and beta"}
+
+
+def train_overrides_of(cfg, algo: str) -> list[str]:
+    """A learned method's train overrides: GVF-BCQ ``train_overrides`` + ``gvf_overrides``,
+    E2E-BCQ ``e2e_overrides``, the oracle ``train_overrides`` (its BCQ stage is GVF-BCQ's)."""
+    if algo == "gvf_bcq":
+        return gvf_bcq_overrides(cfg)
+    return list(cfg.e2e_overrides) if algo == "e2e_bcq" else list(cfg.train_overrides)
+
+
 def _train(cfg, out: Path, ds: Path, algo: str, seed: int) -> Path:
-    """Train ``algo`` (gvf_bcq or e2e_bcq) with ``seed`` into ``<out>/train`` (GVF-BCQ) or
-    ``<out>/train_e2e`` (``.../seed<k>`` with several seeds); a finished policy is kept, an
-    interrupted run resumes."""
+    """Train ``algo`` (gvf_bcq, e2e_bcq or lowdim_bcq) with ``seed`` into ``<out>/<TRAIN_DIRS[algo]>``
+    (``.../seed<k>`` with several seeds); a finished policy is kept, an interrupted run resumes."""
     from .train import run as train_run
-    tdir = _seed_dir(cfg, out / ("train" if algo == "gvf_bcq" else "train_e2e"), seed)
-    overrides = gvf_bcq_overrides(cfg) if algo == "gvf_bcq" else list(cfg.e2e_overrides)
+    tdir = _seed_dir(cfg, out / TRAIN_DIRS[algo], seed)
+    overrides = train_overrides_of(cfg, algo)
     c = _compose("train", {"dataset": ds, "out_dir": tdir, "seed": seed, "progress": cfg.progress,
                            "keep_freed_memory": cfg.keep_freed_memory, "device": cfg.device},
                  choices=[f"algo={algo}"], overrides=overrides)
@@ -199,8 +212,9 @@ def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
 
 
 _POLICY = {"gvf_bcq": ("checkpoint", "GVF-BCQ"), "e2e_bcq": ("checkpoint", "E2E-BCQ"),
+           "lowdim_bcq": ("checkpoint", "LowDim-BCQ"),
            "mpc": ("mpc", "MPC"), "mpc_ideal": ("mpc_ideal", "MPC-ideal"), "pure_pursuit": ("pure_pursuit", "PP")}
-LEARNED = ("gvf_bcq", "e2e_bcq")
+LEARNED = ("gvf_bcq", "e2e_bcq", "lowdim_bcq")
 
 
 def _evaluations(cfg, out: Path) -> list[tuple[str, int | None, Path]]:
@@ -322,8 +336,7 @@ def run_pipeline(cfg) -> Path:
     policies = {}
     for seed in train_seeds(cfg):
         for algo in [m for m in cfg.methods if m in LEARNED]:
-            _stage(("train: GVF predictions, then BCQ on psi" if algo == "gvf_bcq"
-                    else "train: E2E-BCQ on pixels") + f" (seed {seed})")
+            _stage(f"train: {_TRAIN_TITLES[algo]} (seed {seed})")
             policies[algo, seed] = _train(cfg, out, ds, algo, seed)
     times["train"] = time.time() - t
     if cfg.check_predictions and "gvf_bcq" in cfg.methods:

@@ -3,7 +3,8 @@
 Offline (Jackal, from a processed bag dataset ``dataset=<folder>``):
   * ``algo=gvf``: the GVF predictions and the behavior discriminator (Algorithm 2);
   * ``algo=gvf_bcq``: the same, then BCQ on the predictive representation psi;
-  * ``algo=e2e_bcq``: the end-to-end baseline, BCQ on pixels with a shared extractor.
+  * ``algo=e2e_bcq``: the end-to-end baseline, BCQ on pixels with a shared extractor;
+  * ``algo=lowdim_bcq``: the oracle ceiling, BCQ on the true [alpha, beta, last action, speed].
 Online (TORCS-like, Algorithm 1): ``algo=gvf_ddpg | gvf_ddpg_myopic | gvf_ddpg_single |
 ddpg_image | ddpg_lowdim`` with ``env=torcs`` (see docs/ddpg.md).
 
@@ -28,7 +29,7 @@ from .config import register_configs as _register_env_configs
 
 __all__ = ["TrainConfig", "run", "main"]
 
-OFFLINE = ("gvf", "gvf_bcq", "e2e_bcq")
+OFFLINE = ("gvf", "gvf_bcq", "e2e_bcq", "lowdim_bcq")
 
 
 @dataclass
@@ -106,7 +107,8 @@ def _train(trainer, cfg) -> dict:
 
 
 def run_offline(cfg, out: Path) -> dict:
-    """GVF (``algo=gvf``), then BCQ on psi (``gvf_bcq``), or BCQ on pixels (``e2e_bcq``)."""
+    """GVF (``algo=gvf``), then BCQ on psi (``gvf_bcq``), or BCQ on pixels (``e2e_bcq``) or on
+    the true low-dimensional state (``lowdim_bcq``)."""
     from .agents.builders import make_bcq_trainer, make_gvf_trainer, save_predictor
     from .agents.offline import save_policy
     from .data.dataset import open_dataset

@@ -125,7 +125,7 @@ def test_e2e_policy_round_trip(dataset, tmp_path):
     torch.testing.assert_close(a, b)
 
 
-@pytest.mark.parametrize("algo", ["gvf", "gvf_bcq", "e2e_bcq"])
+@pytest.mark.parametrize("algo", ["gvf", "gvf_bcq", "e2e_bcq", "lowdim_bcq"])
 def test_train_configs_compose(algo):
     from hydra import compose
     import gvfrl.train  # noqa: F401  (registers the schemas)

@@ -49,12 +49,19 @@ def save_predictor(path: Path, trainer) -> Path:
 
 
 def make_bcq_trainer(cfg, dataset, out_dir: Path, gvf_trainer=None):
-    """BCQ of ``algo.bcq``: on psi of the trained predictor (GVF-BCQ, ``gvf_trainer`` given) or
-    on pixels (E2E-BCQ). Returns the trainer and the policy file's spec."""
-    from .offline import BCQTrainer, ImageTransitions, PsiTable, make_e2e_extractor
+    """BCQ of ``algo.bcq``: on psi of the trained predictor (GVF-BCQ, ``gvf_trainer`` given), on
+    the true low-dimensional state (``algo=lowdim_bcq``, the oracle) or on pixels (E2E-BCQ).
+    Returns the trainer and the policy file's spec."""
+    from .offline import BCQTrainer, ImageTransitions, LowDimTable, PsiTable, make_e2e_extractor
     from .offline_config import bcq_train_config
     bcfg = bcq_train_config(cfg.algo.bcq, cfg.seed)
-    if gvf_trainer is not None:  # the psi table lives where the predictor was trained
+    if cfg.algo.name == "lowdim_bcq":
+        sampler = LowDimTable(dataset, flip=bcfg.flip, generator=torch.Generator().manual_seed(cfg.seed),
+                              progress=cfg.progress)
+        trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out_dir, state_key=sampler.state_key,
+                             **runtime_options(cfg))
+        spec = {"image_hw": [int(v) for v in dataset.get("pixels").shape[-2:]], "state": sampler.state_key}
+    elif gvf_trainer is not None:  # the psi table lives where the predictor was trained
         predictor = gvf_trainer.predictor
         gen = torch.Generator(device=next(predictor.parameters()).device).manual_seed(cfg.seed)
         sampler = PsiTable(dataset, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)

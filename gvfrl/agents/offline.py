@@ -32,13 +32,13 @@ from ..objectives.precision import precision_dtype
 from ..objectives.target_update import FusedSoftUpdate
 from ..training import (RunLoop, compile_step, generator_state, make_adam, restore_generator, save_atomic,
                         seed_everything)
-from ..modules.networks import (LIGHT_CHANNELS, PAPER_CHANNELS, ImageStateEncoder,
-                                PredictiveRepresentation)
+from ..modules.networks import (LIGHT_CHANNELS, LOWDIM_STATE_DIM, LOWDIM_STATE_KEY, PAPER_CHANNELS, ImageStateEncoder,
+                                PredictiveRepresentation, make_lowdim_state)
 from ..objectives.bcq import BCQLoss
 from .bcq_networks import make_bcq_networks
 from .bcq_policy import BCQPolicy
 
-__all__ = ["BCQTrainConfig", "PsiTable", "ImageTransitions", "BCQTrainer", "jackal_reward",
+__all__ = ["BCQTrainConfig", "StateTable", "PsiTable", "LowDimTable", "ImageTransitions", "BCQTrainer", "jackal_reward",
            "make_e2e_extractor", "save_policy",
            "load_policy"]
 
@@ -123,48 +123,55 @@ def reward_of_next_row(data: DatasetTransitions) -> torch.Tensor:
     return reward
 
 
-class PsiTable:
-    """psi of every dataset row and of its mirror image, computed once by a frozen predictor.
+class StateTable:
+    """A fixed state vector per dataset row and per mirror image, and uniform transitions on it.
 
-    Virtual index ``v = 2 t + f`` (f = 1: mirrored) of :class:`~gvfrl.data.transitions.DatasetTransitions`.
+    ``representation`` (a TensorDict module) computes the state ``state_key`` of gathered rows
+    (:meth:`DatasetTransitions.gather` keys, plus ``lowdim`` = [alpha_t, beta_t] of the row,
+    negated on mirrored rows, when ``with_lowdim``), once, in chunks. Virtual index
+    ``v = 2 t + f`` (f = 1: mirrored) of :class:`~gvfrl.data.transitions.DatasetTransitions`.
     ``sample(batch)`` draws transitions uniformly over the rows that start one. The table and
-    its draws live on the predictor's device (so BCQ's batches never cross the bus); the
+    its draws live on the representation's device (so BCQ's batches never cross the bus); the
     generator must be on that device.
     """
 
-    def __init__(self, dataset, predictor: TensorDictModule, *, flip: bool = True,
-                 chunk: int = 1024, generator: torch.Generator | None = None,
+    def __init__(self, dataset, representation, *, state_key: str, with_lowdim: bool = False,
+                 flip: bool = True, chunk: int = 1024, generator: torch.Generator | None = None,
                  progress: bool = True):
         self.data = DatasetTransitions(dataset, flip=flip)
         self.flip = flip
+        self.state_key = state_key
         n = dataset.shape[0]
-        param = next(predictor.parameters(), None)
+        param = next(representation.parameters(), None)
         self.device = param.device if param is not None else torch.device("cpu")
-        rep = PredictiveRepresentation(predictor, frozen=True)
-        predictor.eval()
-        psis = []
+        representation.eval()
+        lowdim = (torch.stack([self.data.column("alpha"), self.data.column("beta")], -1).float()
+                  if with_lowdim else None)
+        states = []
         flips = (False, True) if flip else (False,)
         rows = torch.arange(n)
         with torch.no_grad():
             for f in flips:
                 out = []
                 it = range(0, n, chunk)
-                for i in tqdm(it, desc=f"psi ({'mirrored' if f else 'original'})",
+                for i in tqdm(it, desc=f"{state_key} ({'mirrored' if f else 'original'})",
                               disable=not progress, leave=False):
                     r = rows[i:i + chunk]
                     td = self.data.gather(DatasetTransitions.virtual_index(r, f), with_next=False)
-                    out.append(rep(td.to(self.device)).get("psi"))
-                psis.append(torch.cat(out))
-        # psi[v] for v = 2 t + f
-        self.psi = torch.stack(psis, 1).reshape(n * len(flips), -1) if flip else psis[0]
-        self.state_dim = self.psi.shape[-1]
+                    if lowdim is not None:  # the flip negates alpha and beta (gvfrl.data.flip)
+                        td.set("lowdim", -lowdim[r] if f else lowdim[r])
+                    out.append(representation(td.to(self.device)).get(state_key))
+                states.append(torch.cat(out))
+        # state[v] for v = 2 t + f
+        self.states = torch.stack(states, 1).reshape(n * len(flips), -1) if flip else states[0]
+        self.state_dim = self.states.shape[-1]
         self.action = self.data.column("action").to(self.device, copy=True)
         self.reward_next = reward_of_next_row(self.data).to(self.device)
         self.starts = self.data.transition_rows().to(self.device)
         self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
 
-    def _psi(self, rows, f):
-        return self.psi[rows * 2 + f] if self.flip else self.psi[rows]
+    def _state(self, rows, f):
+        return self.states[rows * 2 + f] if self.flip else self.states[rows]
 
     def sample(self, batch_size: int) -> TensorDict:
         dev = self.device
@@ -174,11 +181,40 @@ class PsiTable:
         action = self.action[rows].clone()
         action[:, 0] = torch.where(f.bool(), -action[:, 0], action[:, 0])
         zeros = torch.zeros(batch_size, 1, dtype=torch.bool, device=dev)
+        key = self.state_key
         return TensorDict({
-            "psi": self._psi(rows, f), "action": action,
-            "next": {"psi": self._psi(rows + 1, f), "reward": self.reward_next[rows].unsqueeze(-1),
+            key: self._state(rows, f), "action": action,
+            "next": {key: self._state(rows + 1, f), "reward": self.reward_next[rows].unsqueeze(-1),
                      "done": zeros, "terminated": zeros},
         }, [batch_size])
+
+
+class PsiTable(StateTable):
+    """psi of every dataset row and of its mirror image, computed once by a frozen predictor
+    (GVF-BCQ's BCQ data; :class:`StateTable`, state key ``psi``)."""
+
+    def __init__(self, dataset, predictor: TensorDictModule, *, flip: bool = True,
+                 chunk: int = 1024, generator: torch.Generator | None = None,
+                 progress: bool = True):
+        predictor.eval()
+        super().__init__(dataset, PredictiveRepresentation(predictor, frozen=True), state_key="psi",
+                         flip=flip, chunk=chunk, generator=generator, progress=progress)
+
+    @property
+    def psi(self) -> torch.Tensor:
+        """psi[v] of every virtual index v."""
+        return self.states
+
+
+class LowDimTable(StateTable):
+    """The oracle's state [alpha_t, beta_t, last steer, last speed, speed] of every dataset row
+    and of its mirror image, from the dataset's labels (``algo=lowdim_bcq``; state key
+    ``lowdim_state``, :func:`gvfrl.modules.networks.make_lowdim_state`)."""
+
+    def __init__(self, dataset, *, flip: bool = True, chunk: int = 4096,
+                 generator: torch.Generator | None = None, progress: bool = True):
+        super().__init__(dataset, make_lowdim_state(), state_key=LOWDIM_STATE_KEY, with_lowdim=True,
+                         flip=flip, chunk=chunk, generator=generator, progress=progress)
 
 
 class ImageTransitions:
@@ -214,6 +250,8 @@ class BCQTrainer(RunLoop):
         config: BCQTrainConfig; sampler: object with ``sample(batch_size) -> TensorDict`` and
         a ``generator`` attribute (checkpointed); state_dim: length of the state vector;
         feature_extractor: E2E-BCQ's shared extractor (None for GVF-BCQ, state key ``psi``);
+        state_key: the state's key in the sampler's batches (None: ``psi``, or ``features``
+        with an extractor; the oracle's ``lowdim_state``);
         out_dir: checkpoints (``checkpoint.pt``) and CSV logs (``<out_dir>/bcq/scalars``);
         device, compile, cudagraphs: as :class:`gvfrl.gvf.GVFTrainer`.
     """
@@ -222,7 +260,7 @@ class BCQTrainer(RunLoop):
 
     def __init__(self, config: BCQTrainConfig, sampler, state_dim: int, *,
                  feature_extractor: TensorDictModule | None = None, out_dir=None, device="cpu",
-                 compile: bool = False, cudagraphs: bool = False):
+                 compile: bool = False, cudagraphs: bool = False, state_key: str | None = None):
         self._init_loop(config=config, out_dir=out_dir, total=config.total_updates, log_every=config.log_every,
                         checkpoint_every=config.checkpoint_every, device=device)
         self.sampler = sampler
@@ -234,7 +272,7 @@ class BCQTrainer(RunLoop):
                                       action_flexibility=config.action_flexibility,
                                       normalize_actions=config.normalize_actions, device=self.device)
         self.feature_extractor = None if feature_extractor is None else feature_extractor.to(self.device)
-        self.state_key = "psi" if feature_extractor is None else "features"
+        self.state_key = state_key or ("psi" if feature_extractor is None else "features")
         self.loss = BCQLoss(self.nets.actor, self.nets.qvalue, self.nets.vae,
                             bounds=(low.to(self.device), high.to(self.device)),
                             feature_extractor=self.feature_extractor,
@@ -318,7 +356,8 @@ class BCQTrainer(RunLoop):
 # ---------------------------------------------------------------------------------------------
 def save_policy(path, kind: str, bcq: BCQTrainer, predictor: TensorDictModule | None = None,
                 spec: dict | None = None) -> Path:
-    """Write a deployable policy: ``kind`` "gvf_bcq" (predictor + BCQ on psi) or "e2e_bcq"."""
+    """Write a deployable policy: ``kind`` "gvf_bcq" (predictor + BCQ on psi), "e2e_bcq" or
+    "lowdim_bcq" (BCQ on the true [alpha, beta, last action, speed]: the oracle)."""
     path = Path(path)
     state = {"kind": kind, "bcq_config": dataclasses.asdict(bcq.config), "spec": spec or {},
              "state_dim": bcq.nets.actor.state_dim if hasattr(bcq.nets.actor, "state_dim") else None,
@@ -331,7 +370,8 @@ def save_policy(path, kind: str, bcq: BCQTrainer, predictor: TensorDictModule | 
 
 def load_policy(path, num_samples: int | None = None):
     """Rebuild a policy saved by :func:`save_policy` as a TensorDict module reading
-    ``pixels``, ``speed``, ``last_action`` and writing ``action`` ([steer rad, speed m/s])."""
+    ``pixels``, ``speed``, ``last_action`` (the oracle: ``lowdim``, ``speed``, ``last_action``)
+    and writing ``action`` ([steer rad, speed m/s])."""
     from ..modules.networks import make_gvf_predictor
     st = torch.load(path, map_location="cpu", weights_only=False)
     cfg = BCQTrainConfig.from_saved(st["bcq_config"])
@@ -343,6 +383,8 @@ def load_policy(path, num_samples: int | None = None):
         predictor = make_gvf_predictor(h, w, spec["n_phi"], light=spec.get("light", False))
         predictor.load_state_dict(st["predictor"])
         state_dim, extractor = spec["n_phi"] + 3, None
+    elif st["kind"] == "lowdim_bcq":
+        state_dim, predictor, extractor = LOWDIM_STATE_DIM, None, None
     elif st["kind"] == "e2e_bcq":
         extractor = make_e2e_extractor(h, w, light=cfg.light)
         extractor.load_state_dict(st["extractor"])
@@ -355,10 +397,13 @@ def load_policy(path, num_samples: int | None = None):
     nets.actor.load_state_dict(st["actor"])
     nets.qvalue.load_state_dict(st["qvalue"])
     nets.vae.load_state_dict(st["vae"])
+    lowdim = st["kind"] == "lowdim_bcq"
     pol = BCQPolicy(nets.actor, nets.qvalue, nets.vae,
                     num_samples=num_samples or spec.get("policy_samples") or cfg.num_action_samples,
-                    state_key="psi" if extractor is None else "features",
+                    state_key=LOWDIM_STATE_KEY if lowdim else ("psi" if extractor is None else "features"),
                     feature_extractor=extractor)
     if predictor is not None:
         pol = TensorDictSequential(PredictiveRepresentation(predictor, frozen=True), pol)
+    elif lowdim:  # reads ``lowdim`` = [alpha, beta] (the evaluator supplies it: truth or localization)
+        pol = TensorDictSequential(make_lowdim_state(), pol)
     return pol.eval()

@@ -112,6 +112,9 @@ class CheckpointPolicyConfig:
     with ``gvfrl.agents.offline.load_policy``, any other whole pickled module used as is.
     ``num_samples``: BCQ candidate actions per step (None = the trained value).
     ``device``: torch device of the actor; ``torch_threads``: intra-op threads per worker.
+    ``localization``: for a policy that reads ``lowdim`` (the oracle, ``algo=lowdim_bcq``): off
+    (default) = the simulator's alpha and beta; on = those of the localized pose (the MPC's
+    sensor, its defaults the appendix-like ones).
     """
 
     name: str = "checkpoint"
@@ -122,6 +125,8 @@ class CheckpointPolicyConfig:
     device: str = "auto"  # auto | cpu | cuda | cuda:N (auto: CUDA when present)
     action_key: str = "action"
     torch_threads: int = 1
+    localization: LocalizationNoiseConfig = field(
+        default_factory=lambda: LocalizationNoiseConfig(enabled=False))
 
 
 @dataclass

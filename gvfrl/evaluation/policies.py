@@ -259,11 +259,36 @@ def mpc_controller(waypoints, speed: float, **options):
     return MPCController(waypoints, target_speed=speed, **opts)
 
 
+class LowDimSource:
+    """``lowdim`` = [alpha, beta] for a policy that reads it (the oracle, ``algo=lowdim_bcq``):
+    the simulator's values (``noise`` None), or those of the localized pose that a
+    ``noise`` (:func:`localization_from_config`) returns, on the road in the driving direction
+    (as the MPC sees the road)."""
+
+    def __init__(self, noise=None):
+        self.noise, self.road = noise, None
+
+    def reset(self, env) -> None:
+        self.road = env.road
+        if self.noise is not None:
+            self.noise.reset()
+
+    def __call__(self, info: dict) -> np.ndarray:
+        if self.noise is None:
+            return np.array([info["alpha"], info["beta"]], np.float32)
+        if self.road is None:
+            raise RuntimeError("LowDimSource called before reset(env)")
+        pose = self.noise(np.asarray(info["pose"], np.float64))
+        q = self.road.query(pose[None, :2], pose[None, 2])
+        return np.array([q.alpha[0], q.beta[0]], np.float32)
+
+
 class TensorDictPolicy:
     """Adapter for a TorchRL actor: observation dict -> TensorDict (batch [1]) -> ``action``.
 
     The input TensorDict holds ``pixels`` uint8 (1, 1, H, W), ``speed`` float32 (1, 1) and
-    ``last_action`` float32 (1, 2) (docs/conventions.md); the module writes ``action_key``
+    ``last_action`` float32 (1, 2) (docs/conventions.md), and ``lowdim`` (1, 2) = [alpha, beta]
+    from ``lowdim`` (a :class:`LowDimSource`) when given; the module writes ``action_key``
     ((1, 2) or (2,)). Runs under ``torch.no_grad`` in deterministic exploration mode.
 
     Args:
@@ -276,18 +301,22 @@ class TensorDictPolicy:
 
     KEYS = ("pixels", "speed", "last_action")
 
-    def __init__(self, module, device: str = "cpu", action_key: Any = "action", seed: int = 0):
+    def __init__(self, module, device: str = "cpu", action_key: Any = "action", seed: int = 0,
+                 lowdim: LowDimSource | None = None):
         self.module, self.device, self.action_key, self.seed = module, device, action_key, seed
+        self.lowdim = lowdim
 
     def reset(self, env) -> None:
         import torch
         torch.manual_seed(self.seed)
+        if self.lowdim is not None:
+            self.lowdim.reset(env)
         if hasattr(self.module, "eval"):
             self.module.eval()
         if callable(getattr(self.module, "reset", None)):
             self.module.reset()
 
-    def to_tensordict(self, obs: dict):
+    def to_tensordict(self, obs: dict, info: dict | None = None):
         """The batch-of-one TensorDict the actor reads."""
         import torch
         from tensordict import TensorDict
@@ -298,12 +327,14 @@ class TensorDictPolicy:
                 "speed": torch.as_tensor(np.asarray(obs["speed"], np.float32)).reshape(1, 1),
                 "last_action": torch.as_tensor(np.asarray(obs["last_action"],
                                                           np.float32)).reshape(1, 2)}
+        if self.lowdim is not None:
+            data["lowdim"] = torch.as_tensor(self.lowdim(info)).reshape(1, 2)
         return TensorDict(data, batch_size=[1], device=self.device)
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
         import torch
         from torchrl.envs.utils import ExplorationType, set_exploration_type
-        td = self.to_tensordict(obs)
+        td = self.to_tensordict(obs, info)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             out = self.module(td)
         out = td if out is None else out
@@ -379,7 +410,7 @@ def load_checkpoint_module(path: str, loader: str | None, env, device: str,
     if not os.path.exists(path):
         raise FileNotFoundError(f"policy.path: no checkpoint at {path!r}")
     module = torch.load(path, map_location=device, weights_only=False)
-    if isinstance(module, dict) and module.get("kind") in ("gvf_bcq", "e2e_bcq"):
+    if isinstance(module, dict) and module.get("kind") in ("gvf_bcq", "e2e_bcq", "lowdim_bcq"):
         # a deployable policy written by gvfrl.agents.offline.save_policy
         from gvfrl.agents.offline import load_policy
         return load_policy(path, num_samples=num_samples).to(device)
@@ -394,7 +425,12 @@ def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
     from ..training.device import resolve_device
     device = str(resolve_device(pcfg.device, "policy.device"))
     module = load_checkpoint_module(pcfg.path, pcfg.loader, env, device, pcfg.num_samples)
-    return TensorDictPolicy(module, device, pcfg.action_key, seed)
+    lowdim = None
+    if "lowdim" in getattr(module, "in_keys", ()):  # the oracle: alpha, beta from the sim or a localization
+        loc = pcfg.get("localization") if hasattr(pcfg, "get") else getattr(pcfg, "localization", None)
+        noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
+        lowdim = LowDimSource(noise)
+    return TensorDictPolicy(module, device, pcfg.action_key, seed, lowdim=lowdim)
 
 
 def make_policy(cfg, env, seed: int = 0) -> DrivingPolicy:

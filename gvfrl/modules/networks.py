@@ -42,6 +42,9 @@ __all__ = [
     "make_gvf_predictor",
     "make_behavior_discriminator",
     "PredictiveRepresentation",
+    "LOWDIM_STATE_KEY",
+    "LOWDIM_STATE_DIM",
+    "make_lowdim_state",
 ]
 
 PAPER_CHANNELS: tuple[int, ...] = (32, 64, 64, 128)
@@ -339,3 +342,17 @@ class PredictiveRepresentation(TensorDictModuleBase):
         psi = torch.cat([phi, last[..., :2].to(phi.dtype), speed.to(phi.dtype)], dim=-1)
         tensordict.set(self.out_keys[1], psi)
         return tensordict
+
+
+#: the oracle's state key and width: [alpha, beta, last_steer, last_speed, speed]
+LOWDIM_STATE_KEY = "lowdim_state"
+LOWDIM_STATE_DIM = 5
+
+
+def make_lowdim_state(lowdim_key: str = "lowdim", out_key: str = LOWDIM_STATE_KEY) -> PredictiveRepresentation:
+    """The oracle's state (``algo=lowdim_bcq``): psi's layout with the true [alpha, beta]
+    (``lowdim``, docs/conventions.md) in place of the predictions: ``[alpha, beta, last_steer,
+    last_speed, speed]`` under ``out_key``. The same module builds it from the dataset's labels
+    in training and from the simulator's (or a localization's) values in closed loop."""
+    passthrough = TensorDictModule(nn.Identity(), in_keys=[lowdim_key], out_keys=[lowdim_key])
+    return PredictiveRepresentation(passthrough, frozen=True, phi_key=lowdim_key, out_key=out_key)

@@ -1,0 +1,148 @@
+"""The oracle ceiling (algo=lowdim_bcq): BCQ on the true [alpha, beta, last action, speed].
+Its state table against the dataset's labels (and their mirror), the policy file round trip,
+the train app, and the closed loop's alpha and beta (the simulator's or a localized pose's)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
+
+from gvfrl.agents.offline import BCQTrainConfig, BCQTrainer, LowDimTable, load_policy, save_policy
+from gvfrl.data.synthetic import make_synthetic_dataset
+from gvfrl.modules.networks import LOWDIM_STATE_KEY, make_lowdim_state
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return make_synthetic_dataset(80, 24, 48, n_bags=2, seed=5, path=tmp_path_factory.mktemp("ds") / "data")
+
+
+def test_lowdim_table_holds_the_labels_and_their_mirror(dataset):
+    table = LowDimTable(dataset, progress=False)
+    assert table.states.shape == (2 * 80, 5) and table.state_key == LOWDIM_STATE_KEY
+    rows = torch.tensor([0, 7, 79])
+    a, b = dataset["alpha"][rows], dataset["beta"][rows]
+    la, sp = dataset["last_action"][rows], dataset["speed"][rows]
+    want = torch.stack([a, b, la[:, 0], la[:, 1], sp], -1)
+    torch.testing.assert_close(table.states[2 * rows], want)
+    torch.testing.assert_close(table.states[2 * rows + 1], want * torch.tensor([-1.0, -1.0, -1.0, 1.0, 1.0]))
+    batch = table.sample(32)
+    for i in range(32):  # the next state is the next row's, with the same flip
+        v = int((table.states - batch[LOWDIM_STATE_KEY][i]).abs().sum(-1).argmin())
+        t, f = divmod(v, 2)
+        torch.testing.assert_close(batch["next", LOWDIM_STATE_KEY][i], table.states[2 * (t + 1) + f])
+
+
+def _obs(ds, rows):
+    return TensorDict({"pixels": ds["pixels"][rows], "speed": ds["speed"][rows].unsqueeze(-1),
+                       "last_action": ds["last_action"][rows],
+                       "lowdim": torch.stack([ds["alpha"][rows], ds["beta"][rows]], -1)}, [len(rows)])
+
+
+def test_lowdim_policy_round_trip(dataset, tmp_path):
+    table = LowDimTable(dataset, progress=False)
+    tr = BCQTrainer(BCQTrainConfig(total_updates=3, batch_size=8, hidden=32, log_every=1), table,
+                    table.state_dim, state_key=table.state_key)
+    tr.train(progress=False)
+    save_policy(tmp_path / "o.pt", "lowdim_bcq", tr, spec={"state": LOWDIM_STATE_KEY})
+    pol = load_policy(tmp_path / "o.pt")
+    assert "lowdim" in pol.in_keys and "pixels" not in pol.in_keys
+    ref = TensorDictSequential(make_lowdim_state(), tr.policy()).eval()
+    obs = _obs(dataset, torch.arange(6))
+    torch.manual_seed(0)
+    got = pol(obs.clone())["action"]
+    torch.manual_seed(0)
+    torch.testing.assert_close(got, ref(obs.clone())["action"])
+    # the state it acts on is the table's: the same rows give the same lowdim_state
+    torch.testing.assert_close(pol(obs.clone())[LOWDIM_STATE_KEY], table.states[2 * torch.arange(6)])
+
+
+def test_train_app_writes_an_oracle_policy(tmp_path):
+    from hydra import compose, initialize_config_dir
+    from pathlib import Path
+
+    import gvfrl.train as train
+    from gvfrl.data.synthetic import write_synthetic_dataset_folder
+    ds = write_synthetic_dataset_folder(tmp_path / "ds", 60, n_bags=2, seed=2)
+    with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["algo=lowdim_bcq", f"dataset={ds}", f"out_dir={tmp_path / 'run'}",
+                                          "algo.bcq.total_updates=2", "algo.bcq.batch_size=4",
+                                          "algo.bcq.hidden=16", "progress=false", "device=cpu"])
+    summary = train.run(cfg)
+    st = torch.load(tmp_path / "run" / "policy.pt", weights_only=False)
+    assert st["kind"] == "lowdim_bcq" and st["predictor"] is None and summary["bcq"]["updates"] == 2
+    assert "gvf" not in summary  # no GVF stage
+
+
+class _ShiftLeft:
+    """A 'localization' that reports the pose 0.1 m to the left of the +x heading."""
+
+    def reset(self):
+        pass
+
+    def __call__(self, pose):
+        return np.asarray(pose, float) + np.array([0.0, 0.1, 0.0])
+
+
+def test_lowdim_source_reads_the_sim_or_the_localized_pose():
+    from gvfrl.envs.jackal import JackalLaneEnv
+    from gvfrl.evaluation.policies import LowDimSource
+    env = JackalLaneEnv(road="rectangle", start_s=1.0, start_offset=0.05, start_heading=0.1)
+    _, info = env.reset(seed=0)
+    truth = LowDimSource()
+    truth.reset(env)
+    np.testing.assert_allclose(truth(info), [info["alpha"], info["beta"]], rtol=1e-6)
+    assert info["alpha"] == pytest.approx(0.05 / 0.38, abs=1e-3) and info["beta"] == pytest.approx(-0.1, abs=1e-3)
+    shifted = LowDimSource(_ShiftLeft())  # the bottom side of the rectangle runs along +x (CCW)
+    shifted.reset(env)
+    got = shifted(info)
+    assert got[0] - info["alpha"] == pytest.approx(0.1 / 0.38, abs=1e-3)
+    assert got[1] == pytest.approx(info["beta"], abs=1e-4)
+
+
+def test_saved_oracle_drives_in_the_runner_on_the_sims_alpha_beta(tmp_path, monkeypatch):
+    """The runner feeds the oracle the simulator's alpha, beta at every step."""
+    from omegaconf import OmegaConf
+
+    from gvfrl.config import JackalEnvConfig
+    from gvfrl.evaluation import policies
+    from gvfrl.evaluation.config import CheckpointPolicyConfig
+    from gvfrl.evaluation.runner import RunSpec, run_one
+    trainer = BCQTrainer(BCQTrainConfig(hidden=16, num_action_samples=2), sampler=None, state_dim=5,
+                         state_key=LOWDIM_STATE_KEY)
+    path = save_policy(tmp_path / "policy.pt", "lowdim_bcq", trainer, spec={"state": LOWDIM_STATE_KEY})
+    seen = []
+    real = policies.LowDimSource.__call__
+
+    def spy(self, info):
+        out = real(self, info)
+        seen.append((out.copy(), info["alpha"], info["beta"]))
+        return out
+    monkeypatch.setattr(policies.LowDimSource, "__call__", spy)
+    cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig),
+                            "policy": OmegaConf.structured(CheckpointPolicyConfig(path=str(path), num_samples=2)),
+                            "seed": 0})
+    res = run_one(cfg, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 1.0))
+    assert len(seen) == len(res.trace["t"]) > 0
+    for got, a, b in seen:
+        np.testing.assert_allclose(got, [a, b], rtol=1e-6)
+    assert np.all(np.abs(res.trace["cmd_steer"]) <= math.pi / 2 + 1e-6)
+
+
+def test_pipeline_trains_the_oracle_with_the_bcq_budget_of_gvf_bcq(tmp_path):
+    from hydra import compose, initialize_config_dir
+    from pathlib import Path
+
+    import gvfrl.pipeline as pipeline
+    pipeline._register()
+    with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        cfg = compose("pipeline", overrides=[f"out={tmp_path}", "methods=[gvf_bcq,lowdim_bcq,e2e_bcq]",
+                                             "train_seeds=[0,1]", "gvf_overrides=['algo.gvf.correction=none']"])
+    assert pipeline.train_overrides_of(cfg, "lowdim_bcq") == list(cfg.train_overrides)
+    assert pipeline.train_overrides_of(cfg, "gvf_bcq")[-1] == "algo.gvf.correction=none"
+    jobs = pipeline._evaluations(cfg, tmp_path)
+    assert [(m, s) for m, s, _ in jobs if m == "lowdim_bcq"] == [("lowdim_bcq", 0), ("lowdim_bcq", 1)]
+    assert pipeline.TRAIN_DIRS["lowdim_bcq"] == "train_lowdim"
