@@ -27,6 +27,7 @@ import hydra
 from hydra import compose
 from omegaconf import DictConfig, OmegaConf
 
+from .bags.config import ControllerConfig
 from .config import CameraSchema
 
 __all__ = ["PipelineConfig", "run_pipeline"]
@@ -50,6 +51,9 @@ class PipelineConfig:
     # the simulated camera of the bags, of the evaluations and of the prediction check (one
     # value for all three: a policy is evaluated through the camera its data was recorded with)
     camera: CameraSchema = field(default_factory=CameraSchema)
+    # the random-walk controller of the bags and of the prediction check's laps (one value for
+    # both: the check's states resemble the training data's)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
     # train (overrides of conf/train.yaml, e.g. "algo.gvf.total_updates=4000")
     train_overrides: List[str] = field(default_factory=list)
     e2e_overrides: List[str] = field(default_factory=list)  # for algo=e2e_bcq
@@ -103,11 +107,17 @@ def _compose(name: str, values: dict, *, choices=(), overrides=()) -> DictConfig
     return c
 
 
-def _camera(cfg, prefix: str) -> dict:
-    """The pipeline's ``camera`` section as ``{"<prefix>.<field>": value}`` (set into a stage's
+def _section(cfg, name: str, prefix: str) -> dict:
+    """The pipeline's section ``name`` as ``{"<prefix>.<field>": value}`` (set into a stage's
     config key by key, so that its schema checks each value)."""
-    cam = OmegaConf.to_container(cfg.camera) if OmegaConf.is_config(cfg.camera) else dict(vars(cfg.camera))
-    return {f"{prefix}.{k}": v for k, v in cam.items()}
+    sec = getattr(cfg, name)
+    sec = OmegaConf.to_container(sec) if OmegaConf.is_config(sec) else dict(vars(sec))
+    return {f"{prefix}.{k}": v for k, v in sec.items()}
+
+
+def _camera(cfg, prefix: str) -> dict:
+    """The pipeline's ``camera`` section for a stage's ``prefix`` (``camera``, ``env.camera``)."""
+    return _section(cfg, "camera", prefix)
 
 
 def _stage(name: str) -> None:
@@ -124,7 +134,7 @@ def _collect(cfg, out: Path) -> Path:
         shutil.rmtree(bags)
     c = _compose("collect", {"out": bags, "roads": list(cfg.train_roads), "directions": list(cfg.directions),
                              "seconds_per_bag": cfg.seconds_per_bag, "seed": cfg.seed, "progress": cfg.progress,
-                             **_camera(cfg, "camera")})
+                             **_camera(cfg, "camera"), **_section(cfg, "controller", "controller")})
     collect(OmegaConf.to_object(c))
     (bags / "DONE").write_text("complete\n")
     return bags
@@ -206,7 +216,8 @@ def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
                                           "device": cfg.device, "tau_std": list(gvf.tau_std),
                                           "tau_dims": list(gvf.tau_dims),
                                           "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed,
-                                          **_camera(cfg, "env.camera")})
+                                          **_camera(cfg, "env.camera"),
+                                          **_section(cfg, "controller", "states.behavior")})
     evaluate_predictions(c, pdir)
     return pdir
 

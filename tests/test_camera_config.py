@@ -59,13 +59,28 @@ def test_env_camera_reaches_the_render(f, both_lines):
     assert _bright_runs(img[20]) == 2  # farther ahead both cameras see both lines
 
 
-def test_pipeline_passes_one_camera_to_collect_and_evaluate(tmp_path):
+def test_pipeline_passes_one_camera_to_collect_and_evaluate(tmp_path, monkeypatch):
+    """The pipeline's camera reaches the bags, the evaluations and the prediction check; its
+    random-walk controller reaches the bags and the check's laps."""
+    import gvfrl.bags.collect as collect_mod
+    import gvfrl.evaluation as evaluation
+    import gvfrl.evaluation.predictions as predictions
     import gvfrl.pipeline as pipeline
+    seen = {}
+    def fake_collect(c):
+        seen["collect"] = c
+        Path(c.out).mkdir(parents=True)
+    monkeypatch.setattr(collect_mod, "collect", fake_collect)
+    monkeypatch.setattr(predictions, "evaluate_predictions", lambda c, out: seen.setdefault("check", c))
+    monkeypatch.setattr(evaluation, "evaluate", lambda c, out: seen.setdefault("evaluate", c))
     pipeline._register()
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("pipeline", overrides=[f"out={tmp_path}", "camera.f=500", "camera.pitch=0.5"])
-        c = pipeline._compose("collect", pipeline._camera(cfg, "camera"))
-        e = pipeline._compose("evaluate", pipeline._camera(cfg, "env.camera"), choices=["policy=pure_pursuit"])
-        p = pipeline._compose("evaluate_predictions", pipeline._camera(cfg, "env.camera"))
-    for section in (c.camera, e.env.camera, p.env.camera):
+        cfg = compose("pipeline", overrides=[f"out={tmp_path}", "camera.f=500", "camera.pitch=0.5",
+                                             "controller.skip_angle=1.0", "methods=[pure_pursuit]"])
+        pipeline._collect(cfg, tmp_path)
+        pipeline._check_predictions(cfg, tmp_path, tmp_path / "policy.pt", 0)
+        with pytest.raises(Exception):  # the stub writes no summary.csv to read back
+            pipeline._evaluate(cfg, tmp_path, {})
+    for section in (seen["collect"].camera, seen["evaluate"].env.camera, seen["check"].env.camera):
         assert camera_model(section) == camera_model(cfg.camera) != JACKAL_CAMERA
+    assert seen["collect"].controller.skip_angle == seen["check"].states.behavior.skip_angle == 1.0

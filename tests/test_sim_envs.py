@@ -296,3 +296,23 @@ def test_pure_pursuit_laps_test_roads():
     for _ in range(300):
         obs, r, term, trunc, info = env.step(ctrl.act(*info["pose"]))
         assert not term
+
+
+def test_random_walk_skips_a_near_target_far_off_the_heading():
+    """A target 0.2 m away at 80 degrees off the heading: with skip_angle = pi/2 (only targets
+    behind skipped) the controller turns towards it; with skip_angle = 1.0 rad it moves on to
+    the next target, straight ahead on a straight road."""
+    line = np.stack([np.linspace(0.0, 10.0, 101), np.zeros(101)], 1)
+    for skip, expect_sharp in ((math.pi / 2, True), (1.0, False)):
+        ctrl = RandomWalkController(line, np.random.default_rng(0), target_spacing=0.25, pos_step=0.0,
+                                    skip_angle=skip)
+        ctrl.reset(0.0, 0.0)
+        ang = math.radians(80)
+        ctrl.target = np.array([0.2 * math.cos(ang), 0.2 * math.sin(ang)])
+        steer = float(ctrl.act(0.0, 0.0, 0.0)[0])
+        if expect_sharp:
+            assert steer == pytest.approx(ang, abs=1e-6)
+        else:
+            assert abs(steer) < 0.05  # the next target lies ahead on the x axis
+    with pytest.raises(ValueError, match="skip_angle"):
+        RandomWalkController(line, np.random.default_rng(0), skip_angle=0.0)

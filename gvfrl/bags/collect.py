@@ -153,8 +153,7 @@ def collect_bag(job: BagJob, cfg: CollectConfig, waypoints: np.ndarray, out: Pat
     sim = env.sim
     wp = waypoints if job.direction == "ccw" else waypoints[::-1].copy()
     c = cfg.controller
-    ctl = RandomWalkController(wp, rng, target_spacing=c.target_spacing, pos_step=c.pos_step, pos_clip=c.pos_clip,
-                               speed_step=c.speed_step, reach=c.reach)
+    ctl = RandomWalkController.from_settings(wp, rng, c)
     # start the targets at the waypoint ahead on the branch being driven (a figure-8 may start
     # on its crossing, where the plain nearest waypoint can lie on the other branch)
     x0, y0, yaw0 = sim.pose

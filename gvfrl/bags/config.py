@@ -314,6 +314,9 @@ class ControllerConfig:
     simulated Jackal often orbits a target it cannot reach (|beta| > 1.2 rad in 20-35 % of
     the steps in our checks), so the collector defaults to targets 25 cm apart and a 5 cm
     reach (a choice; about 2 % such steps).
+
+    ``skip_angle`` (rad), ``skip_distance`` (m): a target within skip_distance that lies
+    skip_angle or more off the heading is skipped (pi/2: only targets behind).
     """
 
     target_spacing: float = 0.25
@@ -321,6 +324,8 @@ class ControllerConfig:
     pos_step: float = 0.02
     pos_clip: float = 0.3
     speed_step: float = 0.02
+    skip_angle: float = 1.5707963267948966
+    skip_distance: float = 0.3
 
 
 @dataclass

@@ -124,10 +124,7 @@ def sample_lap(env, behavior, *, seed: int, duration_s: float, warmup_s: float,
                          f"{every_s}, warmup_s={warmup_s}, duration_s={duration_s}")
     obs, info = env.reset(seed=seed)
     sim = env.sim
-    ctl = RandomWalkController(sim.road.points, np.random.default_rng([seed, 1]),
-                               target_spacing=behavior.target_spacing, pos_step=behavior.pos_step,
-                               pos_clip=behavior.pos_clip, speed_step=behavior.speed_step,
-                               reach=behavior.reach)
+    ctl = RandomWalkController.from_settings(sim.road.points, np.random.default_rng([seed, 1]), behavior)
     ctl.reset(*sim.pose[:2])
     dt = env.dt
     every = max(int(round(every_s / dt)), 1)

@@ -80,12 +80,26 @@ class RandomWalkController:
     the bounds) so that it cannot drift away for ever: a choice; eq. 11 leaves it unbounded.
     ``target_spacing`` (m) thins the waypoints the targets step through: the paper's
     waypoints were recorded by localization at a few cm spacing.
+
+    A target the robot passes without reaching would make it circle back (or turn on the
+    spot): a target within ``skip_distance`` (m) whose bearing is ``skip_angle`` (rad) or more
+    off the heading is skipped (a choice; the appendix is silent). ``skip_angle = pi/2``
+    skips only targets behind.
     """
+
+    #: the constructor's settings a config section may carry (``from_settings``)
+    SETTINGS = ("target_spacing", "pos_step", "pos_clip", "speed_step", "reach", "skip_angle", "skip_distance")
 
     def __init__(self, waypoints, rng: np.random.Generator, target_spacing: float = 0.08,
                  pos_step: float = 0.02, pos_clip: float = 0.3, speed_step: float = 0.02,
                  speed_init: float = 0.35, speed_min: float = 0.2, speed_max: float = 0.5,
-                 reach: float = 0.025, start_index: int | None = None):
+                 reach: float = 0.025, start_index: int | None = None,
+                 skip_angle: float = HALF_PI, skip_distance: float = 0.3):
+        if not 0.0 < skip_angle <= math.pi:
+            raise ValueError(f"RandomWalkController: skip_angle must lie in (0, pi] rad, got {skip_angle}")
+        if skip_distance < 0:
+            raise ValueError(f"RandomWalkController: skip_distance must be >= 0 m, got {skip_distance}")
+        self.skip_angle, self.skip_distance = float(skip_angle), float(skip_distance)
         self.wp = resample_closed(np.asarray(waypoints, np.float64), target_spacing)
         self.rng = rng
         self.pos_step, self.pos_clip = pos_step, pos_clip
@@ -93,6 +107,12 @@ class RandomWalkController:
         self.speed_init, self.reach = speed_init, reach
         self.start_index = start_index
         self.reset()
+
+    @classmethod
+    def from_settings(cls, waypoints, rng: np.random.Generator, settings, **kw) -> "RandomWalkController":
+        """A controller with the :data:`SETTINGS` read from ``settings`` (a config section such
+        as :class:`gvfrl.bags.config.ControllerConfig`)."""
+        return cls(waypoints, rng, **{k: getattr(settings, k) for k in cls.SETTINGS}, **kw)
 
     def reset(self, x: float | None = None, y: float | None = None) -> None:
         """Start a new target sequence at the waypoint nearest (x, y) (or ``start_index``)."""
@@ -122,11 +142,11 @@ class RandomWalkController:
         if math.hypot(tx - x, ty - y) < self.reach:
             self._advance()
             tx, ty = self.target
-        # a target left behind (the robot passed it without reaching 2.5 cm) would make the
-        # robot circle back: skip targets that are behind and out of reach (a choice)
+        # a target passed without reaching it would make the robot circle back: skip targets
+        # that are near and far off the heading (class docstring; a choice)
         for _ in range(len(self.wp)):
             bearing = math.atan2(ty - y, tx - x)
-            if abs(_wrap(bearing - yaw)) < HALF_PI or math.hypot(tx - x, ty - y) > 0.3:
+            if abs(_wrap(bearing - yaw)) < self.skip_angle or math.hypot(tx - x, ty - y) > self.skip_distance:
                 break
             self._advance()
             tx, ty = self.target
