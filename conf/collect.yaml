@@ -23,6 +23,7 @@ random_start: true
 truth: true                   # <bag>.truth.npz: the simulator's true alpha, beta, speed per step
 seed: 0
 progress: true
+workers: 0                    # bags collected at once (0 = min(2, CPUs, bags)); the same files as 1
 
 localization:                 # AMCL-like: irregular < 10 Hz, repeatable ~5 cm error (a map-fixed field)
   rate_hz: 7.0

@@ -134,6 +134,7 @@ def _collect(cfg, out: Path) -> Path:
         shutil.rmtree(bags)
     c = _compose("collect", {"out": bags, "roads": list(cfg.train_roads), "directions": list(cfg.directions),
                              "seconds_per_bag": cfg.seconds_per_bag, "seed": cfg.seed, "progress": cfg.progress,
+                             "workers": cfg.workers,
                              **_camera(cfg, "camera"), **_section(cfg, "controller", "controller")})
     collect(OmegaConf.to_object(c))
     (bags / "DONE").write_text("complete\n")

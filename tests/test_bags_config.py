@@ -62,3 +62,19 @@ def test_collect_config():
             validate_collect(bad)
     with pytest.raises(ConfigCompositionException, match="jpeg_quality"):
         _compose("collect", ["jpeg_quality=high"])
+
+
+def test_parallel_collection_writes_the_same_bags(tmp_path):
+    """workers=2 collects the bags in worker processes: byte for byte the files of workers=1."""
+    import hashlib
+
+    from gvfrl.bags.collect import collect
+    outs = {}
+    for workers in (1, 2):
+        cfg = OmegaConf.to_object(_compose("collect", [f"out={tmp_path / str(workers)}", "roads=[circle]",
+                                                       "seconds_per_bag=1.0", "test_carpet_fraction=0.5",
+                                                       f"workers={workers}", "progress=false"]))
+        collect(cfg, verbose=False)
+        outs[workers] = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+                         for p in sorted((tmp_path / str(workers)).glob("*.bag"))}
+    assert len(outs[1]) == 4 and outs[1] == outs[2]

@@ -26,6 +26,7 @@ from __future__ import annotations
 import heapq
 import json
 import math
+import os
 import shutil
 import time
 from dataclasses import asdict, dataclass
@@ -292,9 +293,22 @@ def collect(cfg: CollectConfig, verbose: bool = True, truth_images: bool = False
     save_roads_file(out / "roads.yaml", specs)
     summaries = []
     total = sum(int(round(j.seconds / 0.1)) for j in jobs)
+    workers = max(1, min(cfg.workers or min(2, os.cpu_count() or 1), len(jobs)))
     with tqdm(total=total, unit="step", desc="collect", disable=not cfg.progress) as pbar:
-        for job in jobs:
-            summaries.append(collect_bag(job, cfg, wps[job.road], out, pbar, truth_images))
+        if workers == 1:
+            for job in jobs:
+                summaries.append(collect_bag(job, cfg, wps[job.road], out, pbar, truth_images))
+        else:  # each bag depends only on its job's seed: the same files as one by one
+            import concurrent.futures as cf
+            import multiprocessing as mp
+
+            from .pipeline import worker_env
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                        initializer=worker_env) as ex:
+                futures = [ex.submit(collect_bag, job, cfg, wps[job.road], out, None, truth_images) for job in jobs]
+                for job, fut in zip(jobs, futures):
+                    summaries.append(fut.result())
+                    pbar.update(int(round(job.seconds / 0.1)))
     (out / "collect_summary.json").write_text(json.dumps({"bags": summaries, "config": asdict(cfg)}, indent=1))
     if verbose:
         cols = ["bag", "seconds", "frames", "poses", "pose_rate_hz", "actions", "imu", "mean_speed",

@@ -349,6 +349,8 @@ class CollectConfig:
         seed: master seed.
         camera: the simulated camera's lens and mount (:data:`gvfrl.config.CameraSchema`);
             recorded in ``collect_summary.json``; evaluate with the same ``env.camera``.
+        workers: bags collected at once in worker processes (0 = min(2, CPUs, bags)); each
+            bag depends only on its own seed, so the files are those of ``workers=1``.
     """
 
     bags: BagTopicsConfig = field(default_factory=BagTopicsConfig)
@@ -373,6 +375,7 @@ class CollectConfig:
     truth: bool = True
     seed: int = 0
     progress: bool = True
+    workers: int = 0
 
 
 def _err(field_name: str, value, why: str) -> ValueError:
@@ -442,6 +445,8 @@ def validate_collect(cfg: CollectConfig) -> None:
         raise _err("test_carpet_fraction", cfg.test_carpet_fraction, "must be in [0, 1)")
     if cfg.seconds_per_bag <= 0:
         raise _err("seconds_per_bag", cfg.seconds_per_bag, "must be > 0")
+    if cfg.workers < 0:
+        raise _err("workers", cfg.workers, "must be >= 0")
     ratio = 10.0 / cfg.camera_rate_hz if cfg.camera_rate_hz > 0 else 0.0
     if cfg.camera_rate_hz <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise _err("camera_rate_hz", cfg.camera_rate_hz, "must divide the 10 Hz control rate")
