@@ -26,8 +26,11 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m gvfrl.pipeline
 
+# one pytest-xdist worker per core (TEST_JOBS=0 runs in one process); --dist loadfile keeps a
+# module's tests (and its module-scoped fixtures) in one worker
+TEST_JOBS ?= auto
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile)
 
 $(D3VENV)/.installed: $(STAMP)
 	test -x $(D3VENV)/bin/python || $(PYTHON) -m venv $(D3VENV)

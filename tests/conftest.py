@@ -18,6 +18,10 @@ def pytest_configure(config):
     _saved_cache_env["old"] = os.environ.get(_CACHE_ENV)
     uid = os.getuid() if hasattr(os, "getuid") else os.getpid()
     os.environ[_CACHE_ENV] = os.path.join(tempfile.gettempdir(), f"gvfrl-test-cache-{uid}")
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # `make test` runs one pytest-xdist worker per core: one intra-op torch thread each
+        # (two workers with two threads each on two cores stall in OpenMP barriers)
+        torch.set_num_threads(1)
 
 
 def pytest_unconfigure(config):
