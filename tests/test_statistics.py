@@ -93,6 +93,12 @@ def test_findings_sign_and_verdict_on_made_up_runs():
     assert stops["effect"].mean == pytest.approx(-0.5) and stops["verdict"] == "holds"
     # no MPC rows: no MPC finding
     assert not any("MPC" in x["finding"] for x in f.values())
+    assert not any("oracle" in x["finding"] for x in f.values())  # no oracle rows
+    oracle = rows + [_row("LowDim-BCQ", s, 3.0) for s in range(3)] + [_row("LowDim-BCQ", s, 3.1, damaged=True) for s in range(3)]
+    gap = next(x for x in findings(oracle) if "oracle (LowDim-BCQ), emergency-stop" in x["finding"])
+    assert gap["effect"].mean == pytest.approx(0.0)  # GVF-BCQ stopped in none of its runs either
+    gap = next(x for x in findings(oracle) if "oracle (LowDim-BCQ), reward" in x["finding"])
+    assert gap["effect"].mean == pytest.approx(np.mean([2.5, 2.6, 2.6, 2.7, 2.7, 2.8]) - 3.05)
     text = seed_report(rows)
     assert "| GVF-BCQ-0.4-CCW | rectangle_round | 2.68 |" in text
     assert "| E2E-BCQ-0.4-CCW | rectangle_round | 1.26 |" in text

@@ -95,6 +95,11 @@ def findings(rows: list[dict]) -> list[dict]:
          "E2E-BCQ 'too slow': 0.18 vs 0.32 m/s")
     diff("left_lane", "GVF-BCQ", "E2E-BCQ", -1, "GVF-BCQ minus E2E-BCQ, emergency-stop rate",
          "E2E-BCQ out of lane 54% of steps CW; GVF-BCQ never")
+    # the oracle (algo=lowdim_bcq): what exact alpha and beta would give the same BCQ
+    diff("left_lane", "GVF-BCQ", "LowDim-BCQ", +1, "GVF-BCQ minus the oracle (LowDim-BCQ), emergency-stop rate",
+         "not in the paper: the gap the predictions leave to exact alpha, beta")
+    diff("reward_per_s", "GVF-BCQ", "LowDim-BCQ", -1, "GVF-BCQ minus the oracle (LowDim-BCQ), reward per second",
+         "not in the paper: the gap the predictions leave to exact alpha, beta")
     for speed in (0.4, 0.25):
         diff("reward_per_s", "GVF-BCQ", "MPC", +1, f"GVF-BCQ minus MPC, reward per second at {speed:g} m/s",
              "Table VIII: GVF-BCQ higher on every road and speed", max_speed=speed)
