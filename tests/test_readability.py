@@ -169,3 +169,40 @@ def test_app_writes_scores_per_road_and_scope(tmp_path):
         bad = compose("readability", overrides=[f"dataset={train}", "gammas=[1.0]"])
     with pytest.raises(ValueError, match=r"readability.gammas"):
         run_readability(bad, tmp_path / "bad")
+
+
+def test_gvf_predictor_is_scored_on_the_same_rows(tmp_path):
+    """A predictor.pt's phi is scored against the data's returns of the same names, on the
+    same rows as the regressors: its correlation equals one computed by hand."""
+    from omegaconf import OmegaConf
+
+    from gvfrl.data.dataset import open_dataset
+    from gvfrl.data.synthetic import write_synthetic_dataset_folder
+    from gvfrl.evaluation.predictions import load_predictor, predict
+    from gvfrl.evaluation.readability_config import ReadabilityConfig
+    from gvfrl.evaluation.readability_run import run_readability
+    from gvfrl.modules.networks import make_gvf_predictor
+
+    ds = write_synthetic_dataset_folder(tmp_path / "ds", 200, 24, 48, n_bags=2, seed=4)
+    torch.manual_seed(0)
+    net = make_gvf_predictor(24, 48, 4, light=True)
+    torch.save({"state_dict": net.state_dict(), "n_phi": 4, "light": True, "gammas": [0.0, 0.5],
+                "image_hw": [24, 48]}, tmp_path / "predictor.pt")
+    cfg = OmegaConf.structured(ReadabilityConfig(dataset=str(ds), gammas=[0.0, 0.9], steps=2, fractions=[1.0],
+                                                 gvf_predictor=str(tmp_path / "predictor.pt"), plots=False,
+                                                 progress=False, gap_steps=0, truncation_tol=0.1))
+    run_readability(cfg, tmp_path / "out")
+    with open(tmp_path / "out" / "readability.csv") as fd:
+        gvf = [r for r in csv.DictReader(fd) if r["model"] == "gvf"]
+    assert {r["target"] for r in gvf} == {"alpha@0", "beta@0"}  # 0.5 is not among the targets' gammas
+    td, meta = open_dataset(ds)
+    _, held = split_rows(td["bag_id"].numpy(), 0.15, 0)
+    y, v, names = readability_targets(td["alpha"].numpy(), td["beta"].numpy(), td["done"].numpy(), [0.0, 0.9], tol=0.1)
+    phi = predict(load_predictor(tmp_path / "predictor.pt"),
+                  {"pixels": td["pixels"].numpy()[held], "speed": td["speed"].numpy()[held, None],
+                   "last_action": td["last_action"].numpy()[held]})
+    j = names.index("beta@0")
+    m = v[held, j]
+    want = np.corrcoef(phi[m, 2], y[held, j][m])[0, 1]  # phi: [alpha@0, alpha@0.5, beta@0, beta@0.5]
+    got = next(r for r in gvf if r["target"] == "beta@0" and r["road"] == "all")
+    assert float(got["corr"]) == pytest.approx(want, abs=1e-4) and int(got["n"]) == int(m.sum())

@@ -97,8 +97,8 @@ def run_readability(cfg, out_dir) -> dict:
             scopes[road] = road_scope(road)
         return scopes[road]
 
-    targets = [(train, held_rows, lambda r: scope_of(r, True))]
-    targets += [(d, np.arange(len(d)), scope_of) for _, d in evals]
+    scored = [(train, held_rows, lambda r: scope_of(r, True))]  # (data, rows scored, scope of a road)
+    scored += [(d, np.arange(len(d)), scope_of) for _, d in evals]
     lines = []
     all_cols = list(range(len(names)))
     fractions = sorted(float(f) for f in cfg.fractions)
@@ -107,13 +107,13 @@ def run_readability(cfg, out_dir) -> dict:
         net, mean, std = fit_regressor(train, rows, steps=cfg.steps, batch_size=cfg.batch_size,
                                        lr=cfg.lr, light=cfg.light, flip=cfg.flip, seed=cfg.seed,
                                        progress=cfg.progress, desc=f"fraction {f:g}")
-        for data, score_rows, sc in targets:
+        for data, score_rows, sc in scored:
             pred = predict_targets(net, mean, std, data, score_rows)
             for line in _score_rows(pred, data, score_rows, sc, names, all_cols):
                 lines.append({"model": "supervised", "fraction": f, "n_train_rows": len(rows), **line})
     gvf_info = None
     if cfg.gvf_predictor:
-        lines_gvf, gvf_info = _score_gvf(cfg, targets, names)
+        lines_gvf, gvf_info = _score_gvf(cfg, scored, names)
         lines += [{"model": "gvf", "fraction": 1.0, "n_train_rows": len(train_rows), **ln} for ln in lines_gvf]
     _write_csv(out / "readability.csv", lines)
     summary = {
@@ -122,7 +122,7 @@ def run_readability(cfg, out_dir) -> dict:
                  **{p: len(d) for p, d in evals}},
         "targets": names, "gvf_predictor": gvf_info,
         "seconds": round(time.perf_counter() - t0, 1),
-        "config": {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in _plain(cfg).items()},
+        "config": _plain(cfg),
         "pooled": [ln for ln in lines if ln["road"] == "all"],
     }
     (out / "readability.json").write_text(json.dumps(summary, indent=1))
@@ -132,7 +132,7 @@ def run_readability(cfg, out_dir) -> dict:
     return summary
 
 
-def _score_gvf(cfg, targets, names):
+def _score_gvf(cfg, scored, names):
     """The GVF predictor's phi against the data's returns of the same names (alpha@g, beta@g)."""
     from .predictions import load_predictor, predict
     pred = load_predictor(cfg.gvf_predictor)
@@ -142,7 +142,7 @@ def _score_gvf(cfg, targets, names):
         raise ValueError(f"readability.gvf_predictor = {cfg.gvf_predictor!r}: its predictions "
                          f"{phi_names} share no gamma with readability.gammas {list(cfg.gammas)}")
     lines = []
-    for data, rows, sc in targets:
+    for data, rows, sc in scored:
         obs = {"pixels": data.pixels[rows].numpy(), "speed": data.speed[rows].numpy(),
                "last_action": data.last_action[rows].numpy()}
         phi = predict(pred, obs)[:, [k for k, _ in common]]
@@ -151,11 +151,8 @@ def _score_gvf(cfg, targets, names):
 
 
 def _plain(cfg) -> dict:
-    try:
-        from omegaconf import OmegaConf
-        return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(vars(cfg))
-    except ImportError:  # pragma: no cover
-        return dict(vars(cfg))
+    from omegaconf import OmegaConf
+    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(vars(cfg))
 
 
 def _write_csv(path: Path, lines) -> None:
