@@ -26,11 +26,11 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m gvfrl.pipeline
 
-# one pytest-xdist worker per core (TEST_JOBS=0 runs in one process); --dist loadfile keeps a
-# module's tests (and its module-scoped fixtures) in one worker
+# one pytest-xdist worker per core (TEST_JOBS=0 runs in one process); worksteal balances the
+# slow tests between the workers (214 s against 241 s with loadfile on 2 idle cores)
 TEST_JOBS ?= auto
 test: $(STAMP)
-	$(PY) -m pytest -q $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile)
+	$(PY) -m pytest -q $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist worksteal)
 
 $(D3VENV)/.installed: $(STAMP)
 	test -x $(D3VENV)/bin/python || $(PYTHON) -m venv $(D3VENV)
