@@ -115,10 +115,6 @@ def _section(cfg, name: str, prefix: str) -> dict:
     return {f"{prefix}.{k}": v for k, v in sec.items()}
 
 
-def _camera(cfg, prefix: str) -> dict:
-    """The pipeline's ``camera`` section for a stage's ``prefix`` (``camera``, ``env.camera``)."""
-    return _section(cfg, "camera", prefix)
-
 
 def _stage(name: str) -> None:
     print(f"\n=== gvfrl.pipeline: {name} ===", flush=True)
@@ -135,7 +131,7 @@ def _collect(cfg, out: Path) -> Path:
     c = _compose("collect", {"out": bags, "roads": list(cfg.train_roads), "directions": list(cfg.directions),
                              "seconds_per_bag": cfg.seconds_per_bag, "seed": cfg.seed, "progress": cfg.progress,
                              "workers": cfg.workers,
-                             **_camera(cfg, "camera"), **_section(cfg, "controller", "controller")})
+                             **_section(cfg, "camera", "camera"), **_section(cfg, "controller", "controller")})
     collect(OmegaConf.to_object(c))
     (bags / "DONE").write_text("complete\n")
     return bags
@@ -217,7 +213,7 @@ def _check_predictions(cfg, out: Path, policy: Path, seed: int) -> Path:
                                           "device": cfg.device, "tau_std": list(gvf.tau_std),
                                           "tau_dims": list(gvf.tau_dims),
                                           "scale_cumulant": bool(gvf.scale_cumulant), "seed": seed,
-                                          **_camera(cfg, "env.camera"),
+                                          **_section(cfg, "camera", "env.camera"),
                                           **_section(cfg, "controller", "states.behavior")})
     evaluate_predictions(c, pdir)
     return pdir
@@ -260,7 +256,7 @@ def _evaluate(cfg, out: Path, policies: dict) -> list[dict]:
                       "grid.max_speeds": [float(v) for v in cfg.eval_speeds],
                       "grid.directions": list(cfg.eval_directions), "duration_s": cfg.eval_seconds,
                       "seed": cfg.seed if seed is None else seed, "workers": cfg.workers,
-                      "progress": cfg.progress, **_camera(cfg, "env.camera")}
+                      "progress": cfg.progress, **_section(cfg, "camera", "env.camera")}
             if group == "checkpoint":
                 values.update({"policy.path": policies[method, seed], "policy.device": cfg.device})
             evaluate(_compose("evaluate", values, choices=[f"policy={group}"]), edir)
