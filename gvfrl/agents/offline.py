@@ -27,6 +27,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from tqdm.auto import tqdm
 
+from ..data.flip import flip_tensors_
 from ..data.transitions import DatasetTransitions
 from ..objectives.precision import precision_dtype
 from ..objectives.target_update import FusedSoftUpdate
@@ -147,6 +148,9 @@ class StateTable:
         representation.eval()
         lowdim = (torch.stack([self.data.column("alpha"), self.data.column("beta")], -1).float()
                   if with_lowdim else None)
+        # a representation that reads no image (the oracle's) gets its rows from the columns:
+        # no image is gathered or mirrored for it
+        images = "pixels" in representation.in_keys
         states = []
         flips = (False, True) if flip else (False,)
         rows = torch.arange(n)
@@ -157,7 +161,12 @@ class StateTable:
                 for i in tqdm(it, desc=f"{state_key} ({'mirrored' if f else 'original'})",
                               disable=not progress, leave=False):
                     r = rows[i:i + chunk]
-                    td = self.data.gather(DatasetTransitions.virtual_index(r, f), with_next=False)
+                    if images:
+                        td = self.data.gather(DatasetTransitions.virtual_index(r, f), with_next=False)
+                    else:
+                        low = {"speed": self.data.column("speed")[r].float().unsqueeze(-1),
+                               "last_action": self.data.column("last_action")[r].float()}
+                        td = TensorDict(flip_tensors_(low) if f else low, [len(r)])  # a dict: new tensors
                     if lowdim is not None:  # the flip negates alpha and beta (gvfrl.data.flip)
                         td.set("lowdim", -lowdim[r] if f else lowdim[r])
                     out.append(representation(td.to(self.device)).get(state_key))
@@ -196,7 +205,6 @@ class PsiTable(StateTable):
     def __init__(self, dataset, predictor: TensorDictModule, *, flip: bool = True,
                  chunk: int = 1024, generator: torch.Generator | None = None,
                  progress: bool = True):
-        predictor.eval()
         super().__init__(dataset, PredictiveRepresentation(predictor, frozen=True), state_key="psi",
                          flip=flip, chunk=chunk, generator=generator, progress=progress)
 
