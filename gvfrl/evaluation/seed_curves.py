@@ -1,7 +1,7 @@
 """Learning curves over training seeds of the pipeline's learners: mean +- std per step.
 
 With ``pipeline.train_seeds`` the runs live in ``<out>/train/seed<k>/{gvf,bcq}`` (GVF-BCQ) and
-``<out>/train_e2e/seed<k>/bcq`` (E2E-BCQ), each a TorchRL CSVLogger folder. Two figures:
+``<out>/train_e2e/seed<k>/bcq`` (E2E-BCQ), ``<out>/train_lowdim/seed<k>/bcq`` (the oracle), each a TorchRL CSVLogger folder. Two figures:
 
 * ``gvf_curves.png`` (the appendix's Fig. 14 over seeds): GVF loss, behavior loss, mean
   importance ratio rho_bar, discriminator accuracy and the TD error of every GVF;
@@ -77,7 +77,8 @@ def plot_seed_curves(out: Path, out_dir: Path) -> list[Path]:
                     "GVF learning over training seeds (the appendix's Fig. 14)")
         written += [p] if p else []
     bcq = {label: runs for label, runs in (("GVF-BCQ", seed_scalars(out / "train", "bcq")),
-                                           ("E2E-BCQ", seed_scalars(out / "train_e2e", "bcq"))) if runs}
+                                           ("E2E-BCQ", seed_scalars(out / "train_e2e", "bcq")),
+                                           ("LowDim-BCQ", seed_scalars(out / "train_lowdim", "bcq"))) if runs}
     if bcq:
         names = sorted({k for runs in bcq.values() for r in runs for k in r})
         p = _figure(bcq, names, Path(out_dir) / "bcq_curves.png", "BCQ learning over training seeds")
