@@ -56,7 +56,10 @@ class DDPGAlgoConfig(GVFLearnerConfig):
         batch_size: minibatch size of every update [choice: 128, as the Jackal].
         frames_per_batch: env steps per collector iteration; ``updates_per_frame`` updates
             per env step follow each iteration [paper: 1 and 1].
-        updates_per_frame: updates of each network per env step [paper: 1].
+        updates_per_frame: the update-to-data ratio: updates of each network per env step
+            [paper: 1]. A fraction (e.g. 0.25) is allowed when ``frames_per_batch *
+            updates_per_frame`` is a whole number: that many updates follow each collector
+            iteration (``+experiment=torcs_long``: 0.25, more frames for the same CPU time).
         num_envs: TORCS-like envs stepped together in the training process as one batched
             TorchRL env (:class:`gvfrl.envs.BatchedGymEnv`; the policy runs on a batch of
             ``num_envs`` observations); ``frames_per_batch`` must be a multiple of it. Each
@@ -104,7 +107,7 @@ class DDPGAlgoConfig(GVFLearnerConfig):
     capacity: int = 100_000
     batch_size: int = 128
     frames_per_batch: int = 1
-    updates_per_frame: int = 1
+    updates_per_frame: float = 1.0
     num_envs: int = 1
     gamma: float = 0.99
     lr_actor: float = 1e-6
@@ -148,9 +151,13 @@ def check_algo_config(cfg) -> None:
         bad("gammas", "must be a non-empty list of values in [0, 1)")
     if len(cfg.cumulants) < 1:
         bad("cumulants", "must name at least one info field")
-    for name in ("total_frames", "capacity", "frames_per_batch", "updates_per_frame", "num_envs", "log_every"):
+    for name in ("total_frames", "capacity", "frames_per_batch", "num_envs", "log_every"):
         if int(getattr(cfg, name)) < 1:
             bad(name, "must be >= 1")
+    per_batch = float(cfg.frames_per_batch) * float(cfg.updates_per_frame)
+    if float(cfg.updates_per_frame) <= 0 or per_batch < 1 or abs(per_batch - round(per_batch)) > 1e-9:
+        bad("updates_per_frame", f"must be > 0 with frames_per_batch ({cfg.frames_per_batch}) x updates_per_frame "
+            f"a whole number >= 1 (the updates after each collector iteration), got {per_batch:g}")
     if int(cfg.frames_per_batch) % int(cfg.num_envs):
         bad("frames_per_batch", f"must be a multiple of algo.num_envs ({cfg.num_envs}): each collector "
             "iteration steps every env the same number of times")

@@ -3,6 +3,7 @@
 :class:`OnlineDDPGTrainer` is a :class:`gvfrl.training.RunLoop` whose step counter counts
 environment frames: one step of the loop is one collector iteration (``frames_per_batch``
 frames) followed, after ``warmup``, by ``frames * updates_per_frame`` updates of the agent
+(a whole number: the config check requires it)
 (:class:`gvfrl.agents.ddpg.OnlineDDPGAgent`). The loop owns logging (``train_*`` every
 ``log_every`` frames), checkpoints, the NaN stop and exact resume; this module adds the
 collector, the replay, the periodic evaluation on the test tracks (``eval_*``) and the final
@@ -139,7 +140,7 @@ class OnlineDDPGTrainer(RunLoop):
         n = data.numel()
         self._frames_of_step = n
         if len(self.replay) >= self.cfg.warmup:
-            for _ in range(n * self.cfg.updates_per_frame):
+            for _ in range(int(round(n * float(self.cfg.updates_per_frame)))):
                 self._record = self.agent.update(self.replay, check=self.check_finite)
                 self.updates += 1
         return self._record
@@ -204,7 +205,8 @@ class OnlineDDPGTrainer(RunLoop):
         return {"frames": self.frames, "updates": self.updates, "finished": False}
 
     def finish(self) -> dict:
-        """Final evaluation with lane traces (Fig. 28), summary.json and a final checkpoint."""
+        """Final evaluation with lane traces (Fig. 28), a final checkpoint, GVF-DDPG's
+        ``predictor.pt`` and, last, summary.json (its presence marks the run finished)."""
         res = self.run_evaluation(keep_traces=True)
         with open(self.out_dir / "lane_traces.csv", "w", newline="") as f:
             w = csv.writer(f)
@@ -218,9 +220,25 @@ class OnlineDDPGTrainer(RunLoop):
             "updates": self.updates, "wall_s": round(self.wall_s, 1), "finished": True,
             "final_eval": {r: {k: v for k, v in m.items() if k != "trace"} for r, m in res.items()},
         }
-        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
         self.save_checkpoint()
+        if self.agent.is_gvf:
+            self.save_predictor(self.out_dir / "predictor.pt")
+        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=1))  # last: marks the run done
         return summary
+
+    def save_predictor(self, path) -> Path:
+        """The GVF predictor as a ``predictor.pt`` that :func:`gvfrl.evaluation.predictions.load_predictor`
+        reads (state_dict, n_phi, gammas, light, image_hw, speed_scale = 1 / max_speed_kmh):
+        ``python -m gvfrl.readability --config-name readability_torcs gvf_predictor=<it>``."""
+        from .ddpg import IMAGE_HW
+        path = Path(path)
+        tmp = path.with_suffix(".tmp")
+        torch.save({"state_dict": self.agent.predictor.state_dict(), "n_phi": self.agent.n_phi,
+                    "gammas": [float(g) for g in self.cfg.gammas], "light": bool(self.cfg.light),
+                    "image_hw": list(IMAGE_HW), "speed_scale": self.agent.speed_scale,
+                    "cumulants": list(self.cfg.cumulants), "frames": self.frames}, tmp)
+        os.replace(tmp, path)
+        return path
 
     # -------------------------------------------------------- checkpoints
     def learner_state(self) -> dict:

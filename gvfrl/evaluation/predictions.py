@@ -75,8 +75,9 @@ class LoadedPredictor:
 
 def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
     """The GVF predictor of a ``predictor.pt`` (``python -m gvfrl.train algo=gvf``: state_dict,
-    n_phi, light, gammas, image_hw) or of a GVF-BCQ ``policy.pt`` (its ``predictor`` and
-    ``spec``). Raises naming the file and the missing field."""
+    n_phi, light, gammas, image_hw; a GVF-DDPG run's also ``speed_scale``, its speed in km/h
+    normalised inside) or of a GVF-BCQ ``policy.pt`` (its ``predictor`` and ``spec``). Raises
+    naming the file and the missing field."""
     from ..modules.networks import make_gvf_predictor
     path = Path(path)
     if not path.is_file():
@@ -101,7 +102,12 @@ def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
         raise ValueError(f"predictor: {path} has n_phi={n_phi}, but {len(CUMULANT_NAMES)} "
                          f"cumulants x gammas {gammas} make {len(CUMULANT_NAMES) * len(gammas)}")
     h, w = spec.get("image_hw", (60, 120))
-    module = make_gvf_predictor(int(h), int(w), n_phi, light=bool(spec.get("light", False)))
+    if spec.get("speed_scale") is not None:  # GVF-DDPG's predictor (speed km/h, normalised inside)
+        from ..agents.ddpg_networks import make_gvf_modules
+        module = make_gvf_modules(int(h), int(w), n_phi, speed_scale=float(spec["speed_scale"]),
+                                  light=bool(spec.get("light", False)))[0]
+    else:
+        module = make_gvf_predictor(int(h), int(w), n_phi, light=bool(spec.get("light", False)))
     module.load_state_dict(weights)
     return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path))
 

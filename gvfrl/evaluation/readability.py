@@ -158,7 +158,10 @@ class ReadabilityData:
     """The predictor's inputs and the targets of some rows (in memory).
 
     pixels uint8 (N, 1, H, W); speed float32 (N, 1); last_action float32 (N, 2); targets
-    float32 (N, T); valid bool (N, T); road (N,) road names; bag_id (N,) int.
+    float32 (N, T); valid bool (N, T); road (N,) road names; bag_id (N,) int (a segment: rows
+    contiguous and in time order); speed_scale: the factor the network multiplies the speed
+    by (1 for the Jackal's m/s, as its GVF; 1 / max_speed_kmh for the TORCS-like km/h, as
+    GVF-DDPG's predictor).
     """
 
     pixels: torch.Tensor
@@ -168,6 +171,7 @@ class ReadabilityData:
     valid: torch.Tensor
     road: np.ndarray
     bag_id: np.ndarray
+    speed_scale: float = 1.0
 
     @classmethod
     def from_dataset(cls, td, meta: dict, gammas: Sequence[float], *, scale: bool = True,
@@ -199,6 +203,18 @@ def _flip_batch(pixels, last_action, targets, mask):
     return pixels, last_action, targets
 
 
+def _network(data: ReadabilityData, n_out: int, light: bool) -> torch.nn.Module:
+    """The GVF predictor's network for ``data``'s images: the Jackal GVF's (speed as is) or,
+    with a ``speed_scale``, GVF-DDPG's (speed normalised inside, as its predictor)."""
+    from ..modules.networks import GVFNetwork, _encoder
+    h, w = (int(v) for v in data.pixels.shape[-2:])
+    net = GVFNetwork(_encoder(h, w, light, channels_last=True), n_out)
+    if data.speed_scale != 1.0:
+        from ..agents.ddpg_networks import SpeedScaled
+        net = SpeedScaled(net, data.speed_scale)
+    return net
+
+
 def fit_regressor(data: ReadabilityData, rows: np.ndarray, *, steps: int, batch_size: int, lr: float,
                   light: bool, flip: bool, seed: int, progress: bool = False, desc: str = "readability"):
     """Train the predictor's network on ``rows`` by masked MSE of the standardised targets.
@@ -209,15 +225,12 @@ def fit_regressor(data: ReadabilityData, rows: np.ndarray, *, steps: int, batch_
     """
     from tqdm.auto import tqdm
 
-    from ..modules.networks import GVFNetwork, _encoder
-
     if len(rows) == 0:
         raise ValueError("readability: no training rows (a smaller holdout_fraction or gap_steps?)")
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
-    h, w = data.pixels.shape[-2:]
     n_t = data.targets.shape[1]
-    net = GVFNetwork(_encoder(int(h), int(w), light, channels_last=True), n_t)
+    net = _network(data, n_t, light)
     tgt, val = data.targets[rows], data.valid[rows]
     mean = torch.zeros(n_t)
     std = torch.ones(n_t)

@@ -2,7 +2,9 @@
 
 Both output the Jackal action ``[steer (rad), target speed (m/s)]`` where steer is the bearing
 to a target point minus the yaw, clipped to [-pi/2, pi/2] (the appendix's eq. 9). For the car
-(TORCS-like) use :class:`CarPurePursuit`, which outputs ``[steer, speed_cmd]`` in [-1, 1].
+(TORCS-like) use :class:`CarPurePursuit`, which outputs ``[steer, speed_cmd]`` in [-1, 1], or
+:class:`CarRandomWalk`, the same pursuit of a wandering lateral offset with noisy steering and
+speed (the driver of the TORCS-like readability rollouts).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 
 from .road import resample_closed, window_nearest, wrap_pad
 
-__all__ = ["PurePursuit", "RandomWalkController", "CarPurePursuit"]
+__all__ = ["PurePursuit", "RandomWalkController", "CarPurePursuit", "CarRandomWalk"]
 
 HALF_PI = math.pi / 2
 
@@ -180,3 +182,68 @@ class CarPurePursuit:
         delta = math.atan(2 * self.wheelbase * math.sin(err) / self.lookahead)
         return np.array([max(-1.0, min(1.0, delta / self.steer_lock)), self.speed_cmd],
                         np.float32)
+
+
+class CarRandomWalk(CarPurePursuit):
+    """A noisy driver for the car: pure pursuit of a point ``lookahead`` m ahead, shifted sideways
+    by a wandering offset, with Ornstein-Uhlenbeck steering noise and a piecewise-constant
+    speed command. It covers the lane (alpha) and headings across it (beta) while mostly
+    staying on the road, so that rollouts of it show the GVF targets over their range.
+
+    Args:
+        waypoints: (N, 2) centreline (m) in driving order.
+        half_width: half of the lane width H (m); the offset is in units of H (alpha's).
+        rng: numpy Generator (all randomness).
+        lookahead: m. offset_std: stationary std of the offset (units of H), clipped to
+            +-``offset_max``. offset_tau: its correlation time (s). steer_noise: stationary std
+            of the steering noise (steer units, [-1, 1]), correlation time ``steer_tau`` (s).
+        speed_cmd_range: the speed command is drawn uniformly in this range ([-1, 1] maps to
+            [0.5, 1] x max speed) and held for an exponential time of mean ``speed_hold`` s.
+        dt: control period (s; 0.1 = 10 Hz).
+    """
+
+    def __init__(self, waypoints, half_width: float, rng: np.random.Generator, *, lookahead: float = 15.0,
+                 offset_std: float = 0.4, offset_max: float = 0.8, offset_tau: float = 3.0,
+                 steer_noise: float = 0.1, steer_tau: float = 0.5, speed_cmd_range=(-1.0, 0.6),
+                 speed_hold: float = 5.0, dt: float = 0.1, steer_lock: float = 0.366, wheelbase: float = 2.6):
+        super().__init__(waypoints, lookahead=lookahead, steer_lock=steer_lock, wheelbase=wheelbase)
+        if half_width <= 0 or offset_tau <= 0 or steer_tau <= 0 or speed_hold <= 0 or dt <= 0:
+            raise ValueError("CarRandomWalk: half_width, offset_tau, steer_tau, speed_hold and dt must be > 0")
+        lo, hi = (float(v) for v in speed_cmd_range)
+        if not -1.0 <= lo <= hi <= 1.0:
+            raise ValueError(f"CarRandomWalk: speed_cmd_range {list(speed_cmd_range)} must lie within [-1, 1], low <= high")
+        self.rng = rng
+        self.half_width = float(half_width)
+        self.offset_std, self.offset_max = float(offset_std), float(offset_max)
+        self.steer_noise = float(steer_noise)
+        self.speed_lo, self.speed_hi = lo, hi
+        self.dt = float(dt)
+        self._k_offset = math.exp(-self.dt / float(offset_tau))   # AR(1) form of the OU step
+        self._k_steer = math.exp(-self.dt / float(steer_tau))
+        self._p_redraw = 1.0 - math.exp(-self.dt / float(speed_hold))
+        tangent = np.roll(self.path, -1, axis=0) - np.roll(self.path, 1, axis=0)
+        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+        self.left = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)  # unit normal to the left
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: offset and noise drawn from their stationary laws, a new speed."""
+        super().reset()
+        self.offset = float(np.clip(self.rng.normal(0.0, self.offset_std), -self.offset_max, self.offset_max))
+        self.noise = float(self.rng.normal(0.0, self.steer_noise))
+        self.speed_cmd = float(self.rng.uniform(self.speed_lo, self.speed_hi))
+
+    def act(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """``[steer, speed_cmd]`` in [-1, 1] towards the shifted look-ahead point."""
+        k, j = self._k_offset, self._k_steer
+        self.offset = float(np.clip(k * self.offset + math.sqrt(1 - k * k) * self.offset_std * self.rng.normal(),
+                                    -self.offset_max, self.offset_max))
+        self.noise = j * self.noise + math.sqrt(1 - j * j) * self.steer_noise * self.rng.normal()
+        if self.rng.random() < self._p_redraw:
+            self.speed_cmd = float(self.rng.uniform(self.speed_lo, self.speed_hi))
+        i = (self.tracker.nearest(x, y) + self.ahead) % len(self.path)
+        tx, ty = self.path[i] + self.offset * self.half_width * self.left[i]
+        err = _wrap(math.atan2(ty - y, tx - x) - yaw)
+        delta = math.atan(2 * self.wheelbase * math.sin(err) / self.lookahead)
+        steer = delta / self.steer_lock + self.noise
+        return np.array([max(-1.0, min(1.0, steer)), self.speed_cmd], np.float32)
