@@ -6,7 +6,8 @@ defaults:
   - _self_
   - override hydra/job_logging: stdout
 
-dataset: ???                  # processed dataset of the training roads (the end of each bag held out)
+world: jackal                 # jackal: rows of processed datasets; torcs: rollouts (--config-name readability_torcs)
+dataset: null                 # processed dataset of the training roads (the end of each bag held out); required for jackal
 eval_datasets: []             # processed datasets of other roads (validation, test): every row scored
 gammas: [0.0, 0.5, 0.9, 0.95] # the GVF's continuations (targets: the data's discounted returns)
 scale_cumulant: true          # (1 - gamma) scaling, as algo.gvf.scale_cumulant

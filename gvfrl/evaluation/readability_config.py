@@ -10,9 +10,38 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from omegaconf import MISSING
+from ..config import TorcsEnvConfig
+from .torcs_rollouts import DriverConfig
 
-__all__ = ["ReadabilityConfig", "register_readability_config", "check_readability_config"]
+__all__ = ["ReadabilityConfig", "TorcsRolloutsConfig", "register_readability_config",
+           "check_readability_config", "WORLDS"]
+
+#: where the rows come from: processed Jackal datasets, or TORCS-like rollouts recorded on the fly
+WORLDS = ("jackal", "torcs")
+
+
+@dataclass
+class TorcsRolloutsConfig:
+    """``world=torcs``: rollouts of the noisy driver (:mod:`gvfrl.evaluation.torcs_rollouts`).
+
+    Args:
+        train_roads: tracks the regressors train on (the end of each episode held out);
+            null = every training track of ``envs/torcs``.
+        eval_roads: tracks scored on every row; null = ``env.test_roads``.
+        frames_per_road, eval_frames_per_road: rows recorded per track (10 Hz frames).
+        seed: seed of the training tracks' rollouts (track k: seed + k); the evaluation
+            tracks use seed + 1000 + k.
+        driver: the noisy driver (:class:`gvfrl.evaluation.torcs_rollouts.DriverConfig`).
+        env: the TORCS-like env (image noise, max speed) as in training.
+    """
+
+    train_roads: Optional[list] = None
+    eval_roads: Optional[list] = None
+    frames_per_road: int = 4000
+    eval_frames_per_road: int = 2000
+    seed: int = 0
+    driver: DriverConfig = field(default_factory=DriverConfig)
+    env: TorcsEnvConfig = field(default_factory=TorcsEnvConfig)
 
 
 @dataclass
@@ -20,9 +49,13 @@ class ReadabilityConfig:
     """``python -m gvfrl.readability``: supervised regressors of the GVF targets.
 
     Args:
+        world: ``jackal`` (rows of processed datasets) or ``torcs`` (rollouts of a noisy driver
+            on the TORCS-like tracks, recorded by the run: the ``torcs`` section;
+            ``--config-name readability_torcs``).
         dataset: the processed dataset of the training roads (``python -m gvfrl.process``);
-            the last ``holdout_fraction`` of each bag is held out.
+            the last ``holdout_fraction`` of each bag is held out (``world=jackal``).
         eval_datasets: processed datasets of other roads (validation, test): every row scored.
+        torcs: the rollouts of ``world=torcs`` (:class:`TorcsRolloutsConfig`).
         gammas: the continuations of the return targets (the GVF's; the Jackal default).
         scale_cumulant: (1 - gamma) scaling of the returns (the GVF's ``scale_cumulant``).
         truncation_tol: a return is scored if its segment goes on for gamma^K <= tol steps.
@@ -41,8 +74,10 @@ class ReadabilityConfig:
         progress: tqdm bar over each model's updates.
     """
 
-    dataset: str = MISSING
+    world: str = "jackal"
+    dataset: Optional[str] = None
     eval_datasets: list = field(default_factory=list)
+    torcs: TorcsRolloutsConfig = field(default_factory=TorcsRolloutsConfig)
     gammas: list = field(default_factory=lambda: [0.0, 0.5, 0.9, 0.95])
     scale_cumulant: bool = True
     truncation_tol: float = 1e-3
@@ -67,6 +102,18 @@ def check_readability_config(cfg) -> None:
     def bad(name, why):
         raise ValueError(f"readability.{name} = {getattr(cfg, name)!r}: {why}")
 
+    if cfg.world not in WORLDS:
+        bad("world", f"must be one of {WORLDS}")
+    if cfg.world == "jackal" and not cfg.dataset:
+        bad("dataset", "world=jackal reads a processed dataset: set dataset=<folder> "
+            "(python -m gvfrl.process), or world=torcs to record TORCS-like rollouts")
+    if cfg.world == "torcs":
+        t = cfg.torcs
+        for name in ("frames_per_road", "eval_frames_per_road"):
+            if int(getattr(t, name)) < 1:
+                raise ValueError(f"readability.torcs.{name} = {getattr(t, name)!r}: must be >= 1")
+        if int(t.driver.episode_steps) < 2:
+            raise ValueError(f"readability.torcs.driver.episode_steps = {t.driver.episode_steps!r}: must be >= 2")
     if not list(cfg.gammas) or any(not 0.0 <= float(g) < 1.0 for g in cfg.gammas):
         bad("gammas", "need at least one gamma, each in [0, 1)")
     if not list(cfg.fractions) or any(not 0.0 < float(f) <= 1.0 for f in cfg.fractions):

@@ -11,7 +11,10 @@ Writes to the output folder:
 Scopes: ``train-heldout`` (the held-out end of each training bag) and, for the rows of the
 ``eval_datasets``, the road's split in ``envs/jackal`` (``validation``, ``test``, ``test-D``
 for damaged markings, ``train`` for fresh laps of a training road, ``other`` for a road
-without a world file, e.g. a user's own bags).
+without a world file, e.g. a user's own bags). With ``world=torcs`` the rows are rollouts of
+the noisy driver recorded by the run (:mod:`gvfrl.evaluation.torcs_rollouts`): episodes of
+the training tracks (the end of each held out) and of the evaluation tracks (split from
+``envs/torcs``).
 """
 
 from __future__ import annotations
@@ -55,6 +58,23 @@ def _load(path: str, cfg) -> ReadabilityData:
                                         scale=cfg.scale_cumulant, tol=cfg.truncation_tol)
 
 
+def _sources(cfg, gammas) -> tuple[ReadabilityData, list]:
+    """The training rows and ``[(name, rows)]`` of the scored sets: processed datasets
+    (``world=jackal``) or TORCS-like rollouts recorded now (``world=torcs``)."""
+    if cfg.world == "torcs":
+        from ..sim.worlds import list_roads
+        from .torcs_rollouts import record_rollouts
+        t = cfg.torcs
+        kw = dict(driver=t.driver, scale=cfg.scale_cumulant, tol=cfg.truncation_tol, progress=cfg.progress)
+        train_roads = list(t.train_roads) if t.train_roads else list_roads("torcs", "train")
+        eval_roads = list(t.eval_roads) if t.eval_roads else list(t.env.test_roads)
+        train = record_rollouts(t.env, train_roads, int(t.frames_per_road), gammas, seed=int(t.seed), **kw)
+        evals = [("torcs rollouts: " + ",".join(eval_roads),
+                  record_rollouts(t.env, eval_roads, int(t.eval_frames_per_road), gammas, seed=int(t.seed) + 1000, **kw))]
+        return train, evals
+    return _load(cfg.dataset, cfg), [(str(p), _load(str(p), cfg)) for p in cfg.eval_datasets]
+
+
 def _score_rows(pred: np.ndarray, data: ReadabilityData, rows: np.ndarray, scope_of, names, cols):
     """Score lines (scope, road, target, metrics) of predictions ``pred`` (len(rows), len(cols))
     against ``data``'s targets ``cols``: per road and pooled per scope."""
@@ -85,16 +105,15 @@ def run_readability(cfg, out_dir) -> dict:
     t0 = time.perf_counter()
     gammas = [float(g) for g in cfg.gammas]
     names = target_names(gammas)
-    train = _load(cfg.dataset, cfg)
+    train, evals = _sources(cfg, gammas)
     train_rows, held_rows = split_rows(train.bag_id, cfg.holdout_fraction, cfg.gap_steps)
-    evals = [(str(p), _load(str(p), cfg)) for p in cfg.eval_datasets]
     scopes: dict = {}
 
     def scope_of(road, heldout=False):
         if heldout:
             return "train-heldout"
         if road not in scopes:
-            scopes[road] = road_scope(road)
+            scopes[road] = road_scope(road, cfg.world)
         return scopes[road]
 
     scored = [(train, held_rows, lambda r: scope_of(r, True))]  # (data, rows scored, scope of a road)
@@ -117,7 +136,9 @@ def run_readability(cfg, out_dir) -> dict:
         lines += [{"model": "gvf", "fraction": 1.0, "n_train_rows": len(train_rows), **ln} for ln in lines_gvf]
     _write_csv(out / "readability.csv", lines)
     summary = {
-        "dataset": str(cfg.dataset), "eval_datasets": [p for p, _ in evals],
+        "world": str(cfg.world),
+        "dataset": str(cfg.dataset) if cfg.world == "jackal" else "torcs rollouts: " + ",".join(dict.fromkeys(train.road)),
+        "eval_datasets": [p for p, _ in evals],
         "rows": {"train": int(len(train_rows)), "train_heldout": int(len(held_rows)),
                  **{p: len(d) for p, d in evals}},
         "targets": names, "gvf_predictor": gvf_info,

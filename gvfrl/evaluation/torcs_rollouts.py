@@ -48,7 +48,7 @@ class DriverConfig:
     speed_cmd_low: float = -1.0
     speed_cmd_high: float = 0.6
     speed_hold: float = 5.0
-    episode_steps: int = 600
+    episode_steps: int = 1200
 
 
 def _driver(env, cfg: DriverConfig, rng: np.random.Generator):
