@@ -22,7 +22,7 @@ import torch
 
 from .readability import ReadabilityData, readability_targets
 
-__all__ = ["DriverConfig", "record_rollouts", "track_rows"]
+__all__ = ["DriverConfig", "record_rollouts", "track_rows", "drive"]
 
 
 @dataclass
@@ -60,33 +60,40 @@ def _driver(env, cfg: DriverConfig, rng: np.random.Generator):
 
 
 def track_rows(env_cfg, road: str, frames: int, driver: DriverConfig, seed: int) -> dict:
-    """``frames`` rows of the driver on one track: arrays pixels, speed, last_action, alpha,
-    beta, done (True on an episode's last row), episode (index within the track)."""
+    """``frames`` rows of the driver on one track (:func:`drive` on a fresh env)."""
     from ..config import make_env_from_config
     env = make_env_from_config(env_cfg, roads=[road], road_sampling="cycle", random_start=True,
                                max_steps=int(driver.episode_steps))
-    rng = np.random.default_rng(seed)
-    ctrl = _driver(env, driver, rng)
+    try:
+        rng = np.random.default_rng(seed)
+        return drive(env, _driver(env, driver, rng), frames, seed, road)
+    finally:
+        env.close()
+
+
+def drive(env, ctrl, frames: int, seed: int, road: str) -> dict:
+    """Rows of ``ctrl`` driving ``env`` (restarted on ``road`` after each episode): arrays
+    pixels, speed, last_action (the observation), alpha, beta (``info`` of the *same* state),
+    done (True on an episode's last row, and on the last row), episode (0, 1, ...)."""
     rows = {k: [] for k in ("pixels", "speed", "last_action", "alpha", "beta", "done", "episode")}
     episode = 0
     obs, info = env.reset(seed=seed, options={"road": road})
     ctrl.reset()
     while len(rows["alpha"]) < frames:
-        rows["pixels"].append(obs["pixels"])
-        rows["speed"].append(float(obs["speed"][0]))
+        rows["pixels"].append(np.asarray(obs["pixels"], np.uint8))
+        rows["speed"].append(float(np.asarray(obs["speed"]).reshape(-1)[0]))
         rows["last_action"].append(np.asarray(obs["last_action"], np.float32))
         rows["alpha"].append(float(info["alpha"]))
         rows["beta"].append(float(info["beta"]))
         rows["episode"].append(episode)
         x, y, yaw = info["pose"]
         obs, _, terminated, truncated, info = env.step(ctrl.act(x, y, yaw))
-        end = terminated or truncated
-        rows["done"].append(bool(end) or len(rows["alpha"]) == frames)
-        if end:
+        end = bool(terminated or truncated)
+        rows["done"].append(end or len(rows["alpha"]) == frames)
+        if end and len(rows["alpha"]) < frames:
             episode += 1
             obs, info = env.reset(options={"road": road})
             ctrl.reset()
-    env.close()
     out = {k: np.asarray(v) for k, v in rows.items()}
     out["pixels"] = np.stack(rows["pixels"]).astype(np.uint8)
     return out
