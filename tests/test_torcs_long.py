@@ -230,3 +230,38 @@ def test_readability_world_errors_name_the_field():
         check_readability_config(_readability_cfg(world="carla"))
     with pytest.raises(ValueError, match=r"readability.torcs.frames_per_road = 0"):
         check_readability_config(_readability_cfg(world="torcs", torcs={"frames_per_road": 0}))
+
+
+def test_readability_scores_a_gvf_ddpg_predictor_alone(tmp_path):
+    """``fractions=[]`` with a GVF-DDPG ``predictor.pt``: only the GVF is scored, and its
+    correlation is the hand-computed one of its predictions with the rollouts' returns."""
+    import csv
+
+    from gvfrl.agents.ddpg_networks import make_gvf_modules
+    from gvfrl.evaluation.predictions import load_predictor, predict
+    from gvfrl.evaluation.readability_run import run_readability
+    torch.manual_seed(0)
+    module = make_gvf_modules(64, 128, 4, speed_scale=0.01, light=True)[0]
+    path = tmp_path / "predictor.pt"
+    torch.save({"state_dict": module.state_dict(), "n_phi": 4, "gammas": [0.0, 0.9], "light": True,
+                "image_hw": [64, 128], "speed_scale": 0.01}, path)
+    torcs = {"train_roads": ["forza"], "eval_roads": ["spring"], "frames_per_road": 40, "eval_frames_per_road": 50,
+             "driver": {"episode_steps": 1200}, "seed": 5}
+    cfg = _readability_cfg(world="torcs", gammas=[0.0, 0.9], flip=False, fractions=[], gvf_predictor=str(path),
+                           plots=True, progress=False, holdout_fraction=0.3, gap_steps=2, torcs=torcs)
+    run_readability(cfg, tmp_path / "out")
+    with open(tmp_path / "out" / "readability.csv") as f:
+        lines = list(csv.DictReader(f))
+    assert {ln["model"] for ln in lines} == {"gvf"} and (tmp_path / "out" / "readability.png").exists()
+    got = next(float(ln["corr"]) for ln in lines
+               if (ln["scope"], ln["road"], ln["target"]) == ("test", "spring", "beta@0"))
+    rows = record_rollouts(OmegaConf.structured(TorcsEnvConfig()), ["spring"], 50, [0.0, 0.9],
+                           driver=DriverConfig(episode_steps=1200), seed=5 + 1000)
+    phi = predict(load_predictor(path), {"pixels": rows.pixels.numpy(), "speed": rows.speed.numpy(),
+                                         "last_action": rows.last_action.numpy()})
+    beta0 = rows.targets[:, 4].numpy()  # alpha_t, beta_t, alpha@0, alpha@0.9, beta@0, beta@0.9
+    ok = rows.valid[:, 4].numpy()
+    assert got == pytest.approx(np.corrcoef(phi[ok, 2], beta0[ok])[0, 1], abs=1e-4)
+    with pytest.raises(ValueError, match="an empty list only scores a gvf_predictor"):
+        from gvfrl.evaluation.readability_config import check_readability_config
+        check_readability_config(_readability_cfg(world="torcs", fractions=[]))

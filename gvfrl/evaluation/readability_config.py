@@ -61,7 +61,8 @@ class ReadabilityConfig:
         truncation_tol: a return is scored if its segment goes on for gamma^K <= tol steps.
         holdout_fraction: share of each training bag held out (its end).
         gap_steps: rows before the held-out part left out of training (10 Hz steps).
-        fractions: the data-size curve: first share of each bag's training rows per model.
+        fractions: the data-size curve: first share of each bag's training rows per model;
+            empty (``fractions=[]``) with a ``gvf_predictor``: score the GVF only.
         light: the light extractor (as the results' GVF, ``algo.gvf.light``) or paper-sized.
         steps, batch_size, lr: Adam updates of each model (the same for every fraction).
         flip: the paper's flip augmentation (half of each batch mirrored).
@@ -116,8 +117,10 @@ def check_readability_config(cfg) -> None:
             raise ValueError(f"readability.torcs.driver.episode_steps = {t.driver.episode_steps!r}: must be >= 2")
     if not list(cfg.gammas) or any(not 0.0 <= float(g) < 1.0 for g in cfg.gammas):
         bad("gammas", "need at least one gamma, each in [0, 1)")
-    if not list(cfg.fractions) or any(not 0.0 < float(f) <= 1.0 for f in cfg.fractions):
-        bad("fractions", "need at least one fraction, each in (0, 1]")
+    if not list(cfg.fractions) and not cfg.gvf_predictor:
+        bad("fractions", "need at least one fraction (an empty list only scores a gvf_predictor)")
+    if any(not 0.0 < float(f) <= 1.0 for f in cfg.fractions):
+        bad("fractions", "each fraction must lie in (0, 1]")
     if not 0.0 < cfg.holdout_fraction < 1.0:
         bad("holdout_fraction", "must lie in (0, 1)")
     if cfg.gap_steps < 0:

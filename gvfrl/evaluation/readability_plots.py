@@ -32,7 +32,7 @@ def plot_readability(lines, names, path) -> None:
                    if ln["model"] == "gvf" and ln["scope"] == scope and ln["target"] == name
                    and ln["corr"] is not None]
             if gvf:
-                ax.plot(*zip(*gvf), "s", mfc="none", color=colors[scope], ms=6)
+                ax.plot(*zip(*gvf), "s", mfc="none", color=colors[scope], ms=6, label=f"{scope}: GVF")
         ax.set_xscale("log", base=2)
         ax.set_title(name, fontsize=9)
         ax.set_ylim(-0.1, 1.0)
@@ -44,7 +44,10 @@ def plot_readability(lines, names, path) -> None:
         ax.set_ylabel("corr with target")
     for ax in axes[-1]:
         ax.set_xlabel("training rows")
-    axes.flat[0].legend(fontsize=7, loc="lower right")
+    for ax in axes.flat:  # the first panel with something drawn (alpha_t has no GVF square)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="lower right")
+            break
     fig.suptitle("Readability: supervised regression of the GVF targets (squares: the GVF)", fontsize=10)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
