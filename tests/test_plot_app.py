@@ -195,7 +195,9 @@ def test_torcs_sweep_figure_set_panels_and_index(torcs_sweep):
         assert fig["problems"] == [], path
     index = (root / "index.md").read_text().splitlines()
     links = [ln for ln in index if ln.startswith("- [")]
-    assert len(links) == len(pngs) + 1  # + final_table.md
+    assert len(links) == len(pngs) + 2  # + final_table.md, runs.md
+    runs = (root / "figures" / "runs.md").read_text()
+    assert "| gvf_ddpg | 1 | 20 | no | - |" in runs and runs.count("| no |") == 3  # none finished
     assert ("- [figures/fig24_episode_length.png](figures/fig24_episode_length.png): Fig. 24: "
             "mean episode length on the test tracks during training") in links
     assert ("- [0/ddpg/training.png](0/ddpg/training.png): run 0 (algo=gvf_ddpg, seed=0), ddpg: "
@@ -347,3 +349,21 @@ def test_plot_app_refuses_missing_or_empty_folders(tmp_path, capsys):
     assert plot.main([str(tmp_path / "empty")]) == 2
     assert "nothing to plot" in capsys.readouterr().err
     assert not (tmp_path / "empty" / "index.md").exists()
+
+
+def test_torcs_tables_from_finished_runs_only(tmp_path):
+    """``tables_finished_only``: the curves keep every run, the final tables only the finished
+    (summary.json) ones, and runs.md says which."""
+    from gvfrl.evaluation.torcs_plots import plot_multirun
+    root = _torcs_sweep(tmp_path / "multirun")
+    (root / "0" / "summary.json").write_text(json.dumps({"wall_s": 600.0}))  # gvf_ddpg seed 0
+    rec = FigureRecorder()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(matplotlib.figure.Figure, "savefig", rec.savefig)
+        plot_multirun(root, tmp_path / "out", tables_finished_only=True)
+    table = (tmp_path / "out" / "final_table.md").read_text()
+    assert "| gvf_ddpg | 1 | 20 | 22.5 ± 0 |" in table and "ddpg_lowdim" not in table
+    fig24 = rec.figs[tmp_path / "out" / "fig24_episode_length.png"]["panels"]
+    assert _line(fig24["dirt-4"], "gvf_ddpg (n=2)") and _line(fig24["dirt-4"], "ddpg_lowdim (n=1)")
+    runs = (tmp_path / "out" / "runs.md").read_text()
+    assert "| gvf_ddpg | 0 | 20 | yes | 10 |" in runs and "| ddpg_lowdim | 0 | 20 | no | - |" in runs

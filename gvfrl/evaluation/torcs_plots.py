@@ -109,14 +109,31 @@ def _panels(panels: list, roads: list[str]) -> list[tuple[str, str, str]]:
     return out
 
 
-def plot_multirun(multirun_dir, out_dir=None, finished_only: bool = False) -> list[Path]:
+def status_table(runs_by_name: dict) -> str:
+    """Markdown table of every run: agent, seed, frames logged so far (the last evaluation's),
+    finished (``summary.json``), wall-clock minutes of training when finished."""
+    lines = ["| agent | seed | frames evaluated | finished | wall min |", "|---|---:|---:|---|---:|"]
+    for name, runs in sorted(runs_by_name.items()):
+        for r in sorted(runs, key=lambda r: r["seed"]):
+            ev = r["scalars"].get("eval_episode_length_mean")
+            frames = int(ev[0][-1]) if ev is not None and len(ev[0]) else 0
+            summary = r["dir"] / "summary.json"
+            wall = f"{json.loads(summary.read_text()).get('wall_s', 0) / 60:.0f}" if summary.exists() else "-"
+            lines.append(f"| {name} | {r['seed']} | {frames} | {'yes' if summary.exists() else 'no'} | {wall} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_multirun(multirun_dir, out_dir=None, finished_only: bool = False,
+                  tables_finished_only: bool = False) -> list[Path]:
     """Mean +- std curves over seeds for every figure of :data:`FIGURES`; returns the files.
 
     Writes ``<out_dir>/<figure>.png`` (one panel per test track for the eval figures, plus
     their mean; one legend below the panels) and ``<out_dir>/final_table.md`` (last
-    evaluation, mean +- std over seeds). ``out_dir`` defaults to ``multirun_dir``;
-    ``finished_only`` ignores unfinished runs. A figure none of whose scalars was logged
-    is not written.
+    evaluation, mean +- std over seeds) and ``<out_dir>/runs.md`` (:func:`status_table`).
+    ``out_dir`` defaults to ``multirun_dir``; ``finished_only`` ignores unfinished runs;
+    ``tables_finished_only`` draws the curves of every run (so far) but computes the final
+    tables from the finished runs only (a sweep still running). A figure none of whose
+    scalars was logged is not written.
     """
     runs_by_name = load_runs(multirun_dir, finished_only)
     if not runs_by_name:
@@ -151,9 +168,15 @@ def plot_multirun(multirun_dir, out_dir=None, finished_only: bool = False) -> li
             continue
         outside_legend(fig, axes, title="agent (n = seeds); band: ± std over seeds")
         written.append(save(fig, out / f"{stem}.png", title, dpi=90))
+    final = runs_by_name
+    if tables_finished_only:
+        final = {n: [r for r in runs if (r["dir"] / "summary.json").exists()] for n, runs in runs_by_name.items()}
+        final = {n: runs for n, runs in final.items() if runs}
     table = out / "final_table.md"
-    table.write_text(final_table(runs_by_name, roads) + "\n" + findings_table(runs_by_name, roads))
-    written.append(table)
+    table.write_text(final_table(final, roads) + "\n" + findings_table(final, roads))
+    status = out / "runs.md"
+    status.write_text(status_table(runs_by_name))
+    written += [table, status]
     return written
 
 
