@@ -175,13 +175,15 @@ class CarPurePursuit:
     def reset(self) -> None:
         self.tracker.idx = None
 
+    def pursue(self, x: float, y: float, yaw: float, tx: float, ty: float) -> float:
+        """The pure-pursuit steering towards (tx, ty) in steer units (delta / steer_lock), unclipped."""
+        err = _wrap(math.atan2(ty - y, tx - x) - yaw)
+        return math.atan(2 * self.wheelbase * math.sin(err) / self.lookahead) / self.steer_lock
+
     def act(self, x: float, y: float, yaw: float) -> np.ndarray:
         i = self.tracker.nearest(x, y)
         tx, ty = self.path[(i + self.ahead) % len(self.path)]
-        err = _wrap(math.atan2(ty - y, tx - x) - yaw)
-        delta = math.atan(2 * self.wheelbase * math.sin(err) / self.lookahead)
-        return np.array([max(-1.0, min(1.0, delta / self.steer_lock)), self.speed_cmd],
-                        np.float32)
+        return np.array([max(-1.0, min(1.0, self.pursue(x, y, yaw, tx, ty))), self.speed_cmd], np.float32)
 
 
 class CarRandomWalk(CarPurePursuit):
@@ -243,7 +245,5 @@ class CarRandomWalk(CarPurePursuit):
             self.speed_cmd = float(self.rng.uniform(self.speed_lo, self.speed_hi))
         i = (self.tracker.nearest(x, y) + self.ahead) % len(self.path)
         tx, ty = self.path[i] + self.offset * self.half_width * self.left[i]
-        err = _wrap(math.atan2(ty - y, tx - x) - yaw)
-        delta = math.atan(2 * self.wheelbase * math.sin(err) / self.lookahead)
-        steer = delta / self.steer_lock + self.noise
+        steer = self.pursue(x, y, yaw, tx, ty) + self.noise
         return np.array([max(-1.0, min(1.0, steer)), self.speed_cmd], np.float32)
