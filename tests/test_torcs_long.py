@@ -165,6 +165,28 @@ def test_fractional_update_ratio_and_the_saved_predictor(tmp_path):
         want = tr.agent.predictor.module(*(torch.from_numpy(obs[k]) for k in ("pixels", "speed", "last_action")))
     np.testing.assert_allclose(predict(pred, obs), want.numpy(), rtol=1e-5, atol=1e-6)
     assert json.loads((tmp_path / "summary.json").read_text())["finished"]
+    # the same predictor rebuilt from the checkpoint alone (export_predictor), frames included
+    from gvfrl.agents.ddpg_trainer import export_predictor
+    again = torch.load(export_predictor(tmp_path / "checkpoint.pt", tmp_path / "again.pt"), weights_only=False)
+    saved = torch.load(tmp_path / "predictor.pt", weights_only=False)
+    assert again["frames"] == saved["frames"] == 40 and again["gammas"] == saved["gammas"]
+    for k, v in saved["state_dict"].items():
+        assert torch.equal(again["state_dict"][k], v), k
+
+
+def test_predictor_is_refreshed_at_each_checkpoint(tmp_path):
+    env = OmegaConf.structured(TorcsEnvConfig(roads=["dirt-2"]))
+    tr = OnlineDDPGTrainer(_algo(checkpoint_every=16), env, 0, tmp_path)
+    tr.train(max_frames=24)  # checkpoints at 16 and at the stop (24)
+    tr.close()
+    saved = torch.load(tmp_path / "predictor.pt", weights_only=False)
+    assert saved["frames"] == 24 and not (tmp_path / "summary.json").exists()
+    for k, v in tr.agent.predictor.state_dict().items():
+        assert torch.equal(saved["state_dict"][k], v), k
+    lowdim = OnlineDDPGTrainer(_algo(agent="ddpg_lowdim", name="ddpg_lowdim"), env, 0, tmp_path / "low")
+    lowdim.train(max_frames=8)
+    lowdim.close()
+    assert (tmp_path / "low" / "checkpoint.pt").exists() and not (tmp_path / "low" / "predictor.pt").exists()
 
 
 def test_update_ratio_must_give_whole_updates():

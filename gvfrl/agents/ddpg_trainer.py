@@ -33,7 +33,7 @@ from .ddpg_config import check_algo_config
 from ..evaluation.torcs import EVAL_METRICS, evaluate
 from .online import make_online_env, unwrapped_envs
 
-__all__ = ["OnlineDDPGTrainer", "train"]
+__all__ = ["OnlineDDPGTrainer", "train", "write_predictor", "export_predictor"]
 
 
 def _select_transition(td: TensorDictBase) -> TensorDictBase:
@@ -220,24 +220,20 @@ class OnlineDDPGTrainer(RunLoop):
             "updates": self.updates, "wall_s": round(self.wall_s, 1), "finished": True,
             "final_eval": {r: {k: v for k, v in m.items() if k != "trace"} for r, m in res.items()},
         }
-        self.save_checkpoint()
-        if self.agent.is_gvf:
-            self.save_predictor(self.out_dir / "predictor.pt")
+        self.save_checkpoint()  # and GVF-DDPG's predictor.pt
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=1))  # last: marks the run done
         return summary
 
     def save_predictor(self, path) -> Path:
-        """The GVF predictor as a ``predictor.pt`` that :func:`gvfrl.evaluation.predictions.load_predictor`
-        reads (state_dict, n_phi, gammas, light, image_hw, speed_scale = 1 / max_speed_kmh):
-        ``python -m gvfrl.readability --config-name readability_torcs gvf_predictor=<it>``."""
-        from .ddpg import IMAGE_HW
-        path = Path(path)
-        tmp = path.with_suffix(".tmp")
-        torch.save({"state_dict": self.agent.predictor.state_dict(), "n_phi": self.agent.n_phi,
-                    "gammas": [float(g) for g in self.cfg.gammas], "light": bool(self.cfg.light),
-                    "image_hw": list(IMAGE_HW), "speed_scale": self.agent.speed_scale,
-                    "cumulants": list(self.cfg.cumulants), "frames": self.frames}, tmp)
-        os.replace(tmp, path)
+        """The GVF predictor as a ``predictor.pt`` (:func:`write_predictor`)."""
+        return write_predictor(self.agent, self.cfg, self.frames, path)
+
+    def save_checkpoint(self, name: str = "checkpoint.pt") -> Path:
+        """The run loop's checkpoint; GVF-DDPG also refreshes ``predictor.pt`` beside it (its
+        ``frames`` say when), so the predictions can be checked while the run goes on."""
+        path = super().save_checkpoint(name)
+        if self.agent.is_gvf and name == "checkpoint.pt":
+            self.save_predictor(self.out_dir / "predictor.pt")
         return path
 
     # -------------------------------------------------------- checkpoints
@@ -291,6 +287,41 @@ class OnlineDDPGTrainer(RunLoop):
     def close(self) -> None:
         """Shuts the collector down."""
         self.collector.shutdown()
+
+
+def write_predictor(agent: OnlineDDPGAgent, algo, frames: int, path) -> Path:
+    """GVF-DDPG's predictor as a ``predictor.pt`` that :func:`gvfrl.evaluation.predictions.load_predictor`
+    reads (state_dict, n_phi, gammas, light, image_hw, speed_scale = 1 / max_speed_kmh, and the
+    frames it had seen): ``python -m gvfrl.readability --config-name readability_torcs
+    gvf_predictor=<it>``. Written atomically."""
+    from .ddpg import IMAGE_HW
+    if not agent.is_gvf:
+        raise ValueError(f"write_predictor: agent {agent.agent!r} has no GVF predictor (only gvf_ddpg)")
+    path = Path(path)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"state_dict": agent.predictor.state_dict(), "n_phi": agent.n_phi,
+                "gammas": [float(g) for g in algo.gammas], "light": bool(algo.light),
+                "image_hw": list(IMAGE_HW), "speed_scale": agent.speed_scale,
+                "cumulants": list(algo.cumulants), "frames": int(frames)}, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def export_predictor(checkpoint, out=None, max_speed_kmh: float = 100.0) -> Path:
+    """``predictor.pt`` from a GVF-DDPG run's ``checkpoint.pt`` (default: beside it), e.g. of a
+    run written before predictor.pt was refreshed at each checkpoint. ``max_speed_kmh``: the
+    run's ``env.max_speed_kmh`` (the speed normalisation)."""
+    from ..training.checkpoint import load_checkpoint
+    from .ddpg_config import DDPGAlgoConfig
+    checkpoint = Path(checkpoint)
+    state = load_checkpoint(checkpoint)
+    fields = set(DDPGAlgoConfig.__dataclass_fields__)
+    algo = OmegaConf.structured(DDPGAlgoConfig(**{k: v for k, v in state["config"].items() if k in fields}))
+    if algo.agent != "gvf_ddpg":
+        raise ValueError(f"export_predictor: {checkpoint} is a {algo.agent!r} run, which has no GVF predictor")
+    agent = OnlineDDPGAgent(algo, max_speed_kmh)
+    agent.load_state_dict(state["agent"])
+    return write_predictor(agent, algo, int(state["step"]), out or checkpoint.parent / "predictor.pt")
 
 
 def _out_dir(cfg) -> Path:
