@@ -50,7 +50,7 @@ def main() -> None:
     from gvfrl.envs import TorcsLikeEnv
     from gvfrl.evaluation.predictions import load_predictor, predict
     from gvfrl.evaluation.readability import readability_targets, score
-    from gvfrl.evaluation.torcs_rollouts import DriverConfig, _driver, drive
+    from gvfrl.evaluation.torcs_rollouts import DriverConfig, drive, make_driver
     from gvfrl.sim.worlds import ENVS_DIR
     pred = load_predictor(args.predictor)
     spec = yaml.safe_load((Path(ENVS_DIR) / "torcs" / f"{args.track}.yaml").read_text())
@@ -59,7 +59,7 @@ def main() -> None:
         for name, s in variants(spec).items():
             (Path(tmp) / "torcs" / f"{name}.yaml").write_text(yaml.safe_dump(s, sort_keys=False))
             env = TorcsLikeEnv(roads=[name], road_sampling="cycle", random_start=True, max_steps=1200, envs_dir=tmp)
-            rows = drive(env, _driver(env, DriverConfig(), np.random.default_rng(args.seed)), args.frames,
+            rows = drive(env, make_driver(env, DriverConfig(), np.random.default_rng(args.seed)), args.frames,
                          args.seed, name)
             y, v, names = readability_targets(rows["alpha"], rows["beta"], rows["done"], pred.gammas)
             phi = predict(pred, {"pixels": rows["pixels"], "speed": rows["speed"].astype(np.float32)[:, None],

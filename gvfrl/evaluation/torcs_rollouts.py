@@ -22,7 +22,7 @@ import torch
 
 from .readability import ReadabilityData, readability_targets
 
-__all__ = ["DriverConfig", "record_rollouts", "track_rows", "drive"]
+__all__ = ["DriverConfig", "make_driver", "record_rollouts", "track_rows", "drive"]
 
 
 @dataclass
@@ -51,7 +51,8 @@ class DriverConfig:
     episode_steps: int = 1200
 
 
-def _driver(env, cfg: DriverConfig, rng: np.random.Generator):
+def make_driver(env, cfg: DriverConfig, rng: np.random.Generator):
+    """The noisy driver of ``cfg`` for the track of ``env`` (a TorcsLikeEnv after reset)."""
     from ..sim.controllers import CarRandomWalk
     return CarRandomWalk(env.sim.road.points, env.sim.road.half_width, rng, lookahead=cfg.lookahead,
                          offset_std=cfg.offset_std, offset_max=cfg.offset_max, offset_tau=cfg.offset_tau,
@@ -66,7 +67,7 @@ def track_rows(env_cfg, road: str, frames: int, driver: DriverConfig, seed: int)
                                max_steps=int(driver.episode_steps))
     try:
         rng = np.random.default_rng(seed)
-        return drive(env, _driver(env, driver, rng), frames, seed, road)
+        return drive(env, make_driver(env, driver, rng), frames, seed, road)
     finally:
         env.close()
 
