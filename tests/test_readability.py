@@ -129,6 +129,48 @@ def test_regressor_reads_what_the_image_shows(one_torch_thread, shuffle):
         assert corr_a > 0.9 and corr_b > 0.9
 
 
+def test_frames_stack_earlier_rows_within_each_segment():
+    n = 7
+    pix = torch.arange(n, dtype=torch.uint8).reshape(n, 1, 1, 1).expand(n, 1, 2, 2).clone()
+    data = ReadabilityData(pix, torch.zeros(n, 1), torch.zeros(n, 2), torch.zeros(n, 1),
+                           torch.ones(n, 1, dtype=torch.bool), np.array(["a"] * n, dtype=object),
+                           np.array([0, 0, 0, 0, 1, 1, 1]))
+    assert data.segment_start().tolist() == [0, 0, 0, 0, 4, 4, 4]
+    f = data.frames([0, 2, 3, 4, 6], [0, 2])
+    assert f.shape == (5, 2, 2, 2)
+    assert f[:, 0, 0, 0].tolist() == [0, 2, 3, 4, 6]
+    assert f[:, 1, 0, 0].tolist() == [0, 0, 1, 4, 4]  # 2 rows back, never before the segment
+    assert torch.equal(data.frames([1, 5]), pix[[1, 5]])
+
+
+@pytest.mark.parametrize("history", [[0], [0, 1]])
+def test_history_reads_what_only_the_previous_frame_shows(one_torch_thread, history):
+    """Frame t draws alpha_t on top and beta_{t+1} below: beta_t is in frame t - 1 only, so one
+    frame cannot read it and the history [0, 1] can (a lag of the wrong sign reads nothing)."""
+    n = 600
+    rng = np.random.default_rng(3)
+    alpha, beta = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+    done = np.zeros(n, bool)
+    done[n // 2 - 1] = done[-1] = True
+    y, v, _ = readability_targets(alpha, beta, done, [0.0], tol=0.5)
+    shown = np.r_[beta[1:], 0.0]
+    data = ReadabilityData(torch.from_numpy(_bar_images(alpha, shown)), torch.zeros(n, 1),
+                           torch.zeros(n, 2), torch.from_numpy(y), torch.from_numpy(v),
+                           np.array(["a"] * n, dtype=object), np.repeat([0, 1], n // 2))
+    train, held = split_rows(data.bag_id, 0.25, 0)
+    held = held[data.segment_start()[held] != held]  # a previous frame exists
+    net, mean, std = fit_regressor(data, train, steps=250, batch_size=32, lr=2e-3, light=True,
+                                   flip=True, seed=0, history=history)
+    pred = predict_targets(net, mean, std, data, held)
+    true = data.targets[held].numpy()
+    corr_a, corr_b = score(pred[:, 0], true[:, 0])["corr"], score(pred[:, 1], true[:, 1])["corr"]
+    assert corr_a > 0.9
+    if history == [0]:
+        assert abs(corr_b) < 0.3
+    else:
+        assert corr_b > 0.9
+
+
 def test_app_writes_scores_per_road_and_scope(tmp_path):
     from hydra import compose, initialize_config_dir
 

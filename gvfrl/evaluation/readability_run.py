@@ -125,7 +125,8 @@ def run_readability(cfg, out_dir) -> dict:
         rows = prefix_rows(train_rows, train.bag_id, f)
         net, mean, std = fit_regressor(train, rows, steps=cfg.steps, batch_size=cfg.batch_size,
                                        lr=cfg.lr, light=cfg.light, flip=cfg.flip, seed=cfg.seed,
-                                       progress=cfg.progress, desc=f"fraction {f:g}")
+                                       progress=cfg.progress, desc=f"fraction {f:g}",
+                                       history=[int(h) for h in cfg.history])
         for data, score_rows, sc in scored:
             pred = predict_targets(net, mean, std, data, score_rows)
             for line in _score_rows(pred, data, score_rows, sc, names, all_cols):
