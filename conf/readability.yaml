@@ -16,7 +16,7 @@ holdout_fraction: 0.15        # the last 15% of each training bag is held out
 gap_steps: 20                 # 2 s left out before it
 fractions: [0.125, 0.25, 0.5, 1.0]   # the data-size curve (first share of each bag)
 light: true                   # the extractor of the results' GVF (false: paper-sized)
-history: [0]                  # frames stacked as input channels, lags in rows ([0, 10]: + the frame 1 s earlier)
+frame_lags: [0]                # frames stacked as input channels, lags in rows ([0, 10]: + the frame 1 s earlier)
 steps: 3000                   # Adam updates per model (the same for every fraction)
 batch_size: 64
 lr: 3e-4

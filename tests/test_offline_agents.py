@@ -166,6 +166,7 @@ def test_hydra_sections_mirror_trainer_configs():
                                            ("algo.gvf.cumulant_names=[alpha]", "algo.gvf.cumulants")])
 def test_renamed_keys_name_their_new_name(override, new):
     from hydra import compose
+    import gvfrl.train  # noqa: F401  (registers the schemas: the test must not rely on another's import)
     from gvfrl.agents.offline_config import bcq_train_config, gvf_train_config
     with _conf():
         cfg = compose("train", overrides=["algo=gvf_bcq", override])

@@ -143,10 +143,10 @@ def test_frames_stack_earlier_rows_within_each_segment():
     assert torch.equal(data.frames([1, 5]), pix[[1, 5]])
 
 
-@pytest.mark.parametrize("history", [[0], [0, 1]])
-def test_history_reads_what_only_the_previous_frame_shows(one_torch_thread, history):
+@pytest.mark.parametrize("frame_lags", [[0], [0, 1]])
+def test_history_reads_what_only_the_previous_frame_shows(one_torch_thread, frame_lags):
     """Frame t draws alpha_t on top and beta_{t+1} below: beta_t is in frame t - 1 only, so one
-    frame cannot read it and the history [0, 1] can (a lag of the wrong sign reads nothing)."""
+    frame cannot read it and the frame lags [0, 1] can (a lag of the wrong sign reads nothing)."""
     n = 600
     rng = np.random.default_rng(3)
     alpha, beta = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
@@ -160,12 +160,12 @@ def test_history_reads_what_only_the_previous_frame_shows(one_torch_thread, hist
     train, held = split_rows(data.bag_id, 0.25, 0)
     held = held[data.segment_start()[held] != held]  # a previous frame exists
     net, mean, std = fit_regressor(data, train, steps=250, batch_size=32, lr=2e-3, light=True,
-                                   flip=True, seed=0, history=history)
+                                   flip=True, seed=0, frame_lags=frame_lags)
     pred = predict_targets(net, mean, std, data, held)
     true = data.targets[held].numpy()
     corr_a, corr_b = score(pred[:, 0], true[:, 0])["corr"], score(pred[:, 1], true[:, 1])["corr"]
     assert corr_a > 0.9
-    if history == [0]:
+    if frame_lags == [0]:
         assert abs(corr_b) < 0.3
     else:
         assert corr_b > 0.9

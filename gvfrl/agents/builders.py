@@ -39,7 +39,8 @@ def predictor_spec(trainer) -> dict:
     discounts, cumulants, image size; derived once, from the trainer's config."""
     c = trainer.config
     return {"n_phi": len(c.cumulants) * len(c.gammas), "light": bool(c.light), "gammas": list(c.gammas),
-            "cumulants": list(c.cumulants), "image_hw": list(c.image_hw)}
+            "cumulants": list(c.cumulants), "image_hw": list(c.image_hw),
+            "frame_lags": [int(v) for v in c.frame_lags]}
 
 
 def save_predictor(path: Path, trainer) -> Path:
@@ -55,6 +56,9 @@ def make_bcq_trainer(cfg, dataset, out_dir: Path, gvf_trainer=None):
     from .offline import BCQTrainer, ImageTransitions, LowDimTable, PsiTable, make_e2e_extractor
     from .offline_config import bcq_train_config
     bcfg = bcq_train_config(cfg.algo.bcq, cfg.seed)
+    if cfg.algo.name != "e2e_bcq" and [int(v) for v in bcfg.frame_lags] != [0]:
+        raise ValueError(f"algo.bcq.frame_lags = {list(bcfg.frame_lags)}: only E2E-BCQ's BCQ reads images; "
+                         f"{cfg.algo.name}'s BCQ reads a state vector (GVF-BCQ's frames: algo.gvf.frame_lags)")
     if cfg.algo.name == "lowdim_bcq":
         sampler = LowDimTable(dataset, flip=bcfg.flip, generator=torch.Generator().manual_seed(cfg.seed),
                               progress=cfg.progress)
@@ -64,13 +68,15 @@ def make_bcq_trainer(cfg, dataset, out_dir: Path, gvf_trainer=None):
     elif gvf_trainer is not None:  # the psi table lives where the predictor was trained
         predictor = gvf_trainer.predictor
         gen = torch.Generator(device=next(predictor.parameters()).device).manual_seed(cfg.seed)
-        sampler = PsiTable(dataset, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress)
+        sampler = PsiTable(dataset, predictor, flip=bcfg.flip, generator=gen, progress=cfg.progress,
+                           frame_lags=gvf_trainer.config.frame_lags)
         trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out_dir, **runtime_options(cfg))
         spec = predictor_spec(gvf_trainer)
     else:
-        sampler = ImageTransitions(dataset, flip=bcfg.flip, generator=torch.Generator().manual_seed(cfg.seed))
+        sampler = ImageTransitions(dataset, flip=bcfg.flip, generator=torch.Generator().manual_seed(cfg.seed),
+                                   frame_lags=bcfg.frame_lags)
         hw = [int(v) for v in dataset.get("pixels").shape[-2:]]
-        ext = make_e2e_extractor(*hw, light=bcfg.light)
+        ext = make_e2e_extractor(*hw, light=bcfg.light, in_channels=len(bcfg.frame_lags))
         trainer = BCQTrainer(bcfg, sampler, ext.module.out_features, feature_extractor=ext, out_dir=out_dir,
                              **runtime_options(cfg))
         spec = {"image_hw": hw}

@@ -28,6 +28,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from tqdm.auto import tqdm
 
 from ..data.flip import flip_tensors_
+from ..data.frames import ONE_FRAME, check_frame_lags
 from ..data.transitions import DatasetTransitions
 from ..objectives.precision import precision_dtype
 from ..objectives.target_update import FusedSoftUpdate
@@ -59,8 +60,9 @@ class BCQTrainConfig:
     [choice: none]; light: E2E light extractor [choice]; normalize_actions:
     the VAE sees actions mapped to [-1, 1] (d3rlpy's convention) [choice: False, so that the
     paper's kl_weight 0.5 keeps its effect on the Jackal's raw units]; precision: "fp32"
-    | "bf16" autocast of BCQLoss's no-grad target passes [speed]; log_every, checkpoint_every
-    (updates); seed.
+    | "bf16" autocast of BCQLoss's no-grad target passes [speed]; frame_lags: the frames
+    E2E-BCQ's image state stacks as channels (:mod:`gvfrl.data.frames`) [paper: ``[0]``; GVF-BCQ's
+    predictor reads ``algo.gvf.frame_lags`` instead]; log_every, checkpoint_every (updates); seed.
     """
 
     total_updates: int = 5_000_000
@@ -81,6 +83,7 @@ class BCQTrainConfig:
     normalize_actions: bool = False
     augment: list = field(default_factory=list)
     precision: str = "fp32"
+    frame_lags: list = field(default_factory=lambda: [0])
     log_every: int = 100
     checkpoint_every: int = 10_000
     seed: int = 0
@@ -99,6 +102,7 @@ class BCQTrainConfig:
         from ..data.augment import split_augmentations
         if split_augmentations(self.augment, "BCQTrainConfig.augment")[0]:
             raise ValueError("BCQTrainConfig.augment: the flip is BCQTrainConfig.flip; list only shift / photometric")
+        check_frame_lags(self.frame_lags, "BCQTrainConfig.frame_lags")
 
     #: config keys of earlier versions and their names now.
     RENAMED = {"phi": "action_flexibility", "tau": "target_update_rate"}
@@ -133,13 +137,14 @@ class StateTable:
     ``v = 2 t + f`` (f = 1: mirrored) of :class:`~gvfrl.data.transitions.DatasetTransitions`.
     ``sample(batch)`` draws transitions uniformly over the rows that start one. The table and
     its draws live on the representation's device (so BCQ's batches never cross the bus); the
-    generator must be on that device.
+    generator must be on that device. ``frame_lags``: the frames of the gathered images
+    (:mod:`gvfrl.data.frames`), those the representation reads.
     """
 
     def __init__(self, dataset, representation, *, state_key: str, with_lowdim: bool = False,
                  flip: bool = True, chunk: int = 1024, generator: torch.Generator | None = None,
-                 progress: bool = True):
-        self.data = DatasetTransitions(dataset, flip=flip)
+                 progress: bool = True, frame_lags=ONE_FRAME):
+        self.data = DatasetTransitions(dataset, flip=flip, frame_lags=frame_lags)
         self.flip = flip
         self.state_key = state_key
         n = dataset.shape[0]
@@ -200,13 +205,14 @@ class StateTable:
 
 class PsiTable(StateTable):
     """psi of every dataset row and of its mirror image, computed once by a frozen predictor
-    (GVF-BCQ's BCQ data; :class:`StateTable`, state key ``psi``)."""
+    (GVF-BCQ's BCQ data; :class:`StateTable`, state key ``psi``), from the frames the predictor
+    was trained on (``frame_lags``)."""
 
     def __init__(self, dataset, predictor: TensorDictModule, *, flip: bool = True,
                  chunk: int = 1024, generator: torch.Generator | None = None,
-                 progress: bool = True):
+                 progress: bool = True, frame_lags=ONE_FRAME):
         super().__init__(dataset, PredictiveRepresentation(predictor, frozen=True), state_key="psi",
-                         flip=flip, chunk=chunk, generator=generator, progress=progress)
+                         flip=flip, chunk=chunk, generator=generator, progress=progress, frame_lags=frame_lags)
 
     @property
     def psi(self) -> torch.Tensor:
@@ -226,10 +232,12 @@ class LowDimTable(StateTable):
 
 
 class ImageTransitions:
-    """Uniform transitions with images for E2E-BCQ, gathered from the memory-mapped dataset."""
+    """Uniform transitions with images for E2E-BCQ, gathered from the memory-mapped dataset
+    (``frame_lags`` stacked as channels)."""
 
-    def __init__(self, dataset, *, flip: bool = True, generator: torch.Generator | None = None):
-        self.data = DatasetTransitions(dataset, flip=flip)
+    def __init__(self, dataset, *, flip: bool = True, generator: torch.Generator | None = None,
+                 frame_lags=ONE_FRAME):
+        self.data = DatasetTransitions(dataset, flip=flip, frame_lags=frame_lags)
         self.flip = flip
         self.starts = self.data.transition_rows()
         self.reward_next = reward_of_next_row(self.data)
@@ -245,9 +253,10 @@ class ImageTransitions:
         return td
 
 
-def make_e2e_extractor(h: int = 60, w: int = 120, light: bool = False) -> TensorDictModule:
-    """The Fig. 10 extractor shared by E2E-BCQ's networks: writes ``features``."""
-    enc = ImageStateEncoder(h, w, channels=LIGHT_CHANNELS if light else PAPER_CHANNELS)
+def make_e2e_extractor(h: int = 60, w: int = 120, light: bool = False, in_channels: int = 1) -> TensorDictModule:
+    """The Fig. 10 extractor shared by E2E-BCQ's networks: writes ``features`` (images of
+    ``in_channels`` stacked frames)."""
+    enc = ImageStateEncoder(h, w, channels=LIGHT_CHANNELS if light else PAPER_CHANNELS, in_channels=in_channels)
     return TensorDictModule(enc, in_keys=["pixels", "speed", "last_action"], out_keys=["features"])
 
 
@@ -387,14 +396,18 @@ def load_policy(path, num_samples: int | None = None):
     low = torch.tensor(cfg.action_low, dtype=torch.float32)
     high = torch.tensor(cfg.action_high, dtype=torch.float32)
     h, w = spec.get("image_hw", (60, 120))
+    frame_lags = ONE_FRAME
     if st["kind"] == "gvf_bcq":
-        predictor = make_gvf_predictor(h, w, spec["n_phi"], light=spec.get("light", False))
+        frame_lags = check_frame_lags(spec.get("frame_lags", ONE_FRAME), f"{path}: spec.frame_lags")
+        predictor = make_gvf_predictor(h, w, spec["n_phi"], light=spec.get("light", False),
+                                       in_channels=len(frame_lags))
         predictor.load_state_dict(st["predictor"])
         state_dim, extractor = spec["n_phi"] + 3, None
     elif st["kind"] == "lowdim_bcq":
         state_dim, predictor, extractor = LOWDIM_STATE_DIM, None, None
     elif st["kind"] == "e2e_bcq":
-        extractor = make_e2e_extractor(h, w, light=cfg.light)
+        frame_lags = check_frame_lags(cfg.frame_lags, f"{path}: bcq_config.frame_lags")
+        extractor = make_e2e_extractor(h, w, light=cfg.light, in_channels=len(frame_lags))
         extractor.load_state_dict(st["extractor"])
         state_dim, predictor = extractor.module.out_features, None
     else:
@@ -414,4 +427,5 @@ def load_policy(path, num_samples: int | None = None):
         pol = TensorDictSequential(PredictiveRepresentation(predictor, frozen=True), pol)
     elif lowdim:  # reads ``lowdim`` = [alpha, beta] (the evaluator supplies it: truth or localization)
         pol = TensorDictSequential(make_lowdim_state(), pol)
+    pol.frame_lags = frame_lags  # the frames its ``pixels`` stack (closed loop: a FrameStack)
     return pol.eval()

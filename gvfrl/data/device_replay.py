@@ -52,7 +52,8 @@ def make_offline_replay(dataset: TensorDictBase, capacity: int, *, storage: str 
     device = torch.device(device)
     if storage == "auto":
         storage = "host"
-        if device.type == "cuda":
+        one_frame = tuple(int(v) for v in kwargs.get("frame_lags", (0,))) == (0,)
+        if device.type == "cuda" and one_frame:  # the device replay gathers one frame per row
             free, _ = torch.cuda.mem_get_info(device)
             if dataset_bytes(dataset) * 1.1 < max_fraction * free:
                 storage = "device"
@@ -70,7 +71,10 @@ class DeviceOfflineReplay(OfflineReplay):
 
     def __init__(self, dataset: TensorDictBase, capacity: int, *, importance: ImportanceRatio | None = None,
                  cumulant_keys: Sequence[str] = ("alpha", "beta"), flip: bool = True,
-                 generator: torch.Generator | None = None, device="cpu") -> None:
+                 generator: torch.Generator | None = None, device="cpu", frame_lags: Sequence[int] = (0,)) -> None:
+        if tuple(int(v) for v in frame_lags) != (0,):
+            raise ValueError(f"replay.storage=device gathers one frame per row; frame_lags={list(frame_lags)} "
+                             "stacks several: use replay.storage=host")
         super().__init__(dataset, capacity, importance=importance, cumulant_keys=cumulant_keys, flip=flip,
                          generator=generator)
         self.buffer = None  # the host buffer of the parent is not used

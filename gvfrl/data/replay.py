@@ -134,6 +134,7 @@ class OfflineReplay(DatasetTransitions, _ReplayBase):
             Default ("alpha", "beta").
         flip (bool): accept flipped virtual indices (2 t + 1). Default True.
         generator (torch.Generator, optional): RNG of the samplers (checkpointed).
+        frame_lags (sequence of int): frames stacked as channels (:class:`DatasetTransitions`).
     """
 
     def __init__(
@@ -145,8 +146,9 @@ class OfflineReplay(DatasetTransitions, _ReplayBase):
         cumulant_keys: Sequence[str] = ("alpha", "beta"),
         flip: bool = True,
         generator: torch.Generator | None = None,
+        frame_lags: Sequence[int] = (0,),
     ) -> None:
-        DatasetTransitions.__init__(self, dataset, cumulant_keys, flip)
+        DatasetTransitions.__init__(self, dataset, cumulant_keys, flip, frame_lags)
         _ReplayBase.__init__(self, capacity, generator)
         self.importance = importance
 

@@ -20,6 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from .dataset import EXPECTED
 from .flip import NEGATED_KEYS, STEER_KEYS
+from .frames import ONE_FRAME, check_frame_lags, lagged_rows, segment_starts
 
 __all__ = ["DatasetTransitions", "check_dataset", "DATASET_FIELDS"]
 
@@ -63,11 +64,15 @@ class DatasetTransitions:
             ``TensorDict.load_memmap``), with the fields of :data:`DATASET_FIELDS`.
         cumulant_keys (sequence of str): dataset fields forming the cumulant, in order.
         flip (bool): accept flipped virtual indices (2 t + 1).
+        frame_lags (sequence of int): the frames of each state, stacked as image channels
+            (:mod:`gvfrl.data.frames`; default ``(0,)``, the row's own frame): ``pixels`` of
+            row t hold rows ``t - lag`` of the same segment (its first row where it is shorter).
     """
 
     def __init__(self, dataset: TensorDictBase, cumulant_keys: Sequence[str] = ("alpha", "beta"),
-                 flip: bool = True) -> None:
+                 flip: bool = True, frame_lags: Sequence[int] = ONE_FRAME) -> None:
         check_dataset(dataset, cumulant_keys)
+        self.frame_lags = check_frame_lags(frame_lags, "frame_lags")
         self.dataset = dataset
         self.cumulant_keys = tuple(cumulant_keys)
         self.flip = flip
@@ -104,6 +109,8 @@ class DatasetTransitions:
         done = self._cols["done"].clone()
         done[-1] = True  # the last row has no successor
         self._has_next = ~done
+        # the first row of each row's segment (frame stacks do not reach across a segment break)
+        self._starts = segment_starts(done.numpy()) if self.frame_lags != ONE_FRAME else None
 
     def column(self, key: str) -> torch.Tensor:
         """A dataset field as a plain tensor over the memory map (row order)."""
@@ -154,6 +161,10 @@ class DatasetTransitions:
             pixels, low = self._pixel_pairs[rows], self._low_pairs[rows]  # (B, 2, ...)
         else:
             pixels, low = np.take(self._pixels_np, rows, axis=0), np.take(self._low, rows, axis=0)
+        if self._starts is not None:  # stacked frames: (B, [2,] L * C, H, W), one gather
+            at = np.stack([rows, rows + 1], 1) if with_next else rows
+            frames = np.take(self._pixels_np, lagged_rows(at, self.frame_lags, self._starts), axis=0)
+            pixels = frames.reshape(*at.shape, -1, *frames.shape[-2:])
         if self.flip:
             flipped = (vi & 1).astype(bool)
             if flipped.any():

@@ -289,7 +289,10 @@ class TensorDictPolicy:
     The input TensorDict holds ``pixels`` uint8 (1, 1, H, W), ``speed`` float32 (1, 1) and
     ``last_action`` float32 (1, 2) (docs/conventions.md), and ``lowdim`` (1, 2) = [alpha, beta]
     from ``lowdim`` (a :class:`LowDimSource`) when given; the module writes ``action_key``
-    ((1, 2) or (2,)). Runs under ``torch.no_grad`` in deterministic exploration mode.
+    ((1, 2) or (2,)). Runs under ``torch.no_grad`` in deterministic exploration mode. A module
+    with ``frame_lags`` other than ``(0,)`` (a policy file's, :func:`gvfrl.agents.offline.load_policy`)
+    reads ``pixels`` (1, len(frame_lags), H, W): the frames since the run's reset, stacked by a
+    :class:`gvfrl.data.frames.FrameStack` as the dataset's rows are.
 
     Args:
         module: the actor (TensorDictModuleBase or any callable taking and returning a
@@ -305,12 +308,17 @@ class TensorDictPolicy:
                  lowdim: LowDimSource | None = None):
         self.module, self.device, self.action_key, self.seed = module, device, action_key, seed
         self.lowdim = lowdim
+        from ..data.frames import FrameStack, check_frame_lags
+        lags = check_frame_lags(getattr(module, "frame_lags", (0,)), "the policy's frame_lags")
+        self.frames = FrameStack(lags) if lags != (0,) else None
 
     def reset(self, env) -> None:
         import torch
         torch.manual_seed(self.seed)
         if self.lowdim is not None:
             self.lowdim.reset(env)
+        if self.frames is not None:
+            self.frames.reset()
         if hasattr(self.module, "eval"):
             self.module.eval()
         if callable(getattr(self.module, "reset", None)):
@@ -323,7 +331,10 @@ class TensorDictPolicy:
         missing = [k for k in self.KEYS if k not in obs]
         if missing:
             raise KeyError(f"TensorDictPolicy: observation lacks {missing}")
-        data = {"pixels": torch.as_tensor(np.asarray(obs["pixels"], np.uint8))[None],
+        pixels = np.asarray(obs["pixels"], np.uint8)
+        if self.frames is not None:
+            pixels = self.frames.push(pixels)
+        data = {"pixels": torch.as_tensor(pixels)[None],
                 "speed": torch.as_tensor(np.asarray(obs["speed"], np.float32)).reshape(1, 1),
                 "last_action": torch.as_tensor(np.asarray(obs["last_action"],
                                                           np.float32)).reshape(1, 2)}

@@ -60,13 +60,14 @@ class LapStates:
 
 @dataclass
 class LoadedPredictor:
-    """A predictor module (``pixels, speed, last_action -> phi``), its gammas, n_phi and the
-    file it came from."""
+    """A predictor module (``pixels, speed, last_action -> phi``), its gammas, n_phi, the file
+    it came from and the frames its ``pixels`` stack (``frame_lags``, :mod:`gvfrl.data.frames`)."""
 
     module: torch.nn.Module
     gammas: list
     n_phi: int
     path: str
+    frame_lags: tuple = (0,)
 
     def names(self) -> list[str]:
         """Prediction names in phi order, e.g. ``alpha@0.9`` (GVFLoss.gvf_names)."""
@@ -102,14 +103,17 @@ def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
         raise ValueError(f"predictor: {path} has n_phi={n_phi}, but {len(CUMULANT_NAMES)} "
                          f"cumulants x gammas {gammas} make {len(CUMULANT_NAMES) * len(gammas)}")
     h, w = spec.get("image_hw", (60, 120))
+    from ..data.frames import check_frame_lags
+    frame_lags = check_frame_lags(spec.get("frame_lags", (0,)), f"predictor: {path}: frame_lags")
     if spec.get("speed_scale") is not None:  # GVF-DDPG's predictor (speed km/h, normalised inside)
         from ..agents.ddpg_networks import make_gvf_modules
         module = make_gvf_modules(int(h), int(w), n_phi, speed_scale=float(spec["speed_scale"]),
                                   light=bool(spec.get("light", False)))[0]
     else:
-        module = make_gvf_predictor(int(h), int(w), n_phi, light=bool(spec.get("light", False)))
+        module = make_gvf_predictor(int(h), int(w), n_phi, light=bool(spec.get("light", False)),
+                                    in_channels=len(frame_lags))
     module.load_state_dict(weights)
-    return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path))
+    return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path), frame_lags)
 
 
 def road_group(env) -> str:
@@ -121,14 +125,17 @@ def road_group(env) -> str:
 
 
 def sample_lap(env, behavior, *, seed: int, duration_s: float, warmup_s: float,
-               every_s: float) -> LapStates:
+               every_s: float, frame_lags=(0,)) -> LapStates:
     """Drive ``env`` (a JackalLaneEnv, reset here) with the random-walk controller and keep
-    the state every ``every_s`` s after ``warmup_s`` s, until ``duration_s`` s."""
+    the state every ``every_s`` s after ``warmup_s`` s, until ``duration_s`` s. The kept
+    ``pixels`` stack the frames of ``frame_lags`` (env steps back since the reset)."""
+    from ..data.frames import FrameStack
     from ..sim.controllers import RandomWalkController
     if every_s <= 0 or duration_s <= warmup_s:
         raise ValueError(f"states: need every_s > 0 and duration_s > warmup_s, got every_s="
                          f"{every_s}, warmup_s={warmup_s}, duration_s={duration_s}")
     obs, info = env.reset(seed=seed)
+    frames = FrameStack(frame_lags)
     sim = env.sim
     ctl = RandomWalkController.from_settings(sim.road.points, np.random.default_rng([seed, 1]), behavior)
     ctl.reset(*sim.pose[:2])
@@ -139,8 +146,10 @@ def sample_lap(env, behavior, *, seed: int, duration_s: float, warmup_s: float,
     keep: dict[str, list] = {k: [] for k in ("pixels", "speed", "last_action", "state", "t", "s",
                                              "alpha", "beta")}
     for k in range(n_steps + 1):
+        stacked = frames.push(obs["pixels"])
         if k >= first and (k - first) % every == 0:
-            for key in ("pixels", "speed", "last_action"):
+            keep["pixels"].append(stacked)
+            for key in ("speed", "last_action"):
                 keep[key].append(np.array(obs[key]))
             keep["state"].append(SimState.of(sim, env.last_action))
             keep["t"].append(k * dt)
@@ -227,7 +236,8 @@ def _evaluate_lap(cfg, predictor: LoadedPredictor, tau, road: str, direction: st
                                time_limit=cfg.states.duration_s + 10.0, random_start=False)
     seed = run_seed(cfg.seed, f"{road}_{direction}")
     lap = sample_lap(env, cfg.states.behavior, seed=seed, duration_s=cfg.states.duration_s,
-                     warmup_s=cfg.states.warmup_s, every_s=cfg.states.every_s)
+                     warmup_s=cfg.states.warmup_s, every_s=cfg.states.every_s,
+                     frame_lags=predictor.frame_lags)
     if not lap.states:
         raise ValueError(f"lap {road}_{direction}: no state kept (the vehicle left the lane "
                          "during the warmup)")

@@ -32,6 +32,7 @@ import torch
 from scipy.signal import lfilter
 from scipy.stats import rankdata
 
+from ..data.frames import lagged_rows, segment_starts
 from .gvf_truth import horizon_for
 
 __all__ = [
@@ -195,18 +196,18 @@ class ReadabilityData:
     def segment_start(self) -> np.ndarray:
         """(N,) index of the first row of each row's segment (``bag_id``'s contiguous runs)."""
         b = np.asarray(self.bag_id)
-        first = np.r_[True, b[1:] != b[:-1]] if len(b) else np.zeros(0, bool)
-        return np.maximum.accumulate(np.where(first, np.arange(len(b)), 0))
+        return segment_starts(np.r_[b[1:] != b[:-1], True] if len(b) else np.zeros(0, bool))
 
-    def frames(self, rows, history: Sequence[int] = (0,)) -> torch.Tensor:
-        """Images of ``rows`` (len(rows), len(history), H, W): channel k is the frame
-        ``history[k]`` rows (10 Hz steps) earlier in the same segment, or the segment's first
-        frame where the segment is shorter. ``history=(0,)`` is the predictor's one frame."""
-        rows = torch.as_tensor(rows, dtype=torch.long)
-        if tuple(int(h) for h in history) == (0,):
-            return self.pixels[rows]
-        start = torch.from_numpy(self.segment_start())[rows]
-        return torch.cat([self.pixels[torch.maximum(rows - int(h), start)] for h in history], dim=1)
+    def frames(self, rows, frame_lags: Sequence[int] = (0,)) -> torch.Tensor:
+        """Images of ``rows`` (len(rows), len(frame_lags), H, W): channel k is the frame
+        ``frame_lags[k]`` rows (10 Hz steps) earlier in the same segment, or the segment's
+        first frame where the segment is shorter (:mod:`gvfrl.data.frames`). ``frame_lags=(0,)``
+        is one frame."""
+        rows = np.asarray(rows, np.int64)
+        if tuple(int(h) for h in frame_lags) == (0,):
+            return self.pixels[torch.from_numpy(rows)]
+        idx = torch.from_numpy(lagged_rows(rows, frame_lags, self.segment_start()))
+        return torch.cat([self.pixels[idx[:, k]] for k in range(idx.shape[1])], dim=1)
 
 
 def _flip_batch(pixels, last_action, targets, mask):
@@ -222,7 +223,7 @@ def _flip_batch(pixels, last_action, targets, mask):
 def _network(data: ReadabilityData, n_out: int, light: bool, in_channels: int = 1) -> torch.nn.Module:
     """The GVF predictor's network for ``data``'s images: the Jackal GVF's (speed as is) or,
     with a ``speed_scale``, GVF-DDPG's (speed normalised inside, as its predictor);
-    ``in_channels`` stacked frames (the ``history``)."""
+    ``in_channels`` stacked frames (``frame_lags``)."""
     from ..modules.networks import LIGHT_CHANNELS, PAPER_CHANNELS, GVFNetwork, ImageStateEncoder
     h, w = (int(v) for v in data.pixels.shape[-2:])
     enc = ImageStateEncoder(h, w, channels=LIGHT_CHANNELS if light else PAPER_CHANNELS,
@@ -236,10 +237,10 @@ def _network(data: ReadabilityData, n_out: int, light: bool, in_channels: int = 
 
 def fit_regressor(data: ReadabilityData, rows: np.ndarray, *, steps: int, batch_size: int, lr: float,
                   light: bool, flip: bool, seed: int, progress: bool = False, desc: str = "readability",
-                  history: Sequence[int] = (0,)):
+                  frame_lags: Sequence[int] = (0,)):
     """Train the predictor's network on ``rows`` by masked MSE of the standardised targets.
 
-    ``history``: the frames stacked as input channels (:meth:`ReadabilityData.frames`; the
+    ``frame_lags``: the frames stacked as input channels (:meth:`ReadabilityData.frames`; the
     flip mirrors all of them).
 
     Each target is standardised by its mean and std over the training rows (every target
@@ -253,8 +254,8 @@ def fit_regressor(data: ReadabilityData, rows: np.ndarray, *, steps: int, batch_
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     n_t = data.targets.shape[1]
-    net = _network(data, n_t, light, in_channels=len(history))
-    net.history = tuple(int(h) for h in history)
+    net = _network(data, n_t, light, in_channels=len(frame_lags))
+    net.frame_lags = tuple(int(h) for h in frame_lags)
     tgt, val = data.targets[rows], data.valid[rows]
     mean = torch.zeros(n_t)
     std = torch.ones(n_t)
@@ -268,7 +269,7 @@ def fit_regressor(data: ReadabilityData, rows: np.ndarray, *, steps: int, batch_
     rows_t = torch.as_tensor(rows)
     for _ in tqdm(range(steps), desc=desc, disable=not progress, leave=False):
         i = rows_t[torch.randint(len(rows_t), (batch_size,), generator=gen)]
-        pix, last, y = data.frames(i, history), data.last_action[i], data.targets[i]
+        pix, last, y = data.frames(i, frame_lags), data.last_action[i], data.targets[i]
         if flip:
             pix, last, y = _flip_batch(pix, last, y, torch.rand(batch_size, generator=gen) < 0.5)
         m = data.valid[i].float()
@@ -285,8 +286,8 @@ def predict_targets(net, mean, std, data: ReadabilityData, rows: np.ndarray, bat
     """Predictions (len(rows), T) in target units of a :func:`fit_regressor` network (with
     the frame history it was trained with)."""
     out = []
-    history = getattr(net, "history", (0,))
+    frame_lags = getattr(net, "frame_lags", (0,))
     for k in range(0, len(rows), batch):
         i = torch.as_tensor(rows[k:k + batch])
-        out.append((net(data.frames(i, history), data.speed[i], data.last_action[i]) * std + mean).numpy())
+        out.append((net(data.frames(i, frame_lags), data.speed[i], data.last_action[i]) * std + mean).numpy())
     return np.concatenate(out, 0) if out else np.zeros((0, data.targets.shape[1]), np.float32)

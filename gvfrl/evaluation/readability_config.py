@@ -64,10 +64,10 @@ class ReadabilityConfig:
         fractions: the data-size curve: first share of each bag's training rows per model;
             empty (``fractions=[]``) with a ``gvf_predictor``: score the GVF only.
         light: the light extractor (as the results' GVF, ``algo.gvf.light``) or paper-sized.
-        history: the frames the regressors see, stacked as channels: lags in 10 Hz rows
-            (``[0]``: the current frame, the GVF's input; ``[0, 10]`` adds the frame 1 s
-            earlier in the same bag, its first frame where the bag is shorter). An instrument
-            of what a frame history would add; the GVF itself reads one frame.
+        frame_lags: the frames the regressors see, stacked as channels: lags in 10 Hz rows
+            (``[0]``: the current frame, the paper's input; ``[0, 10]`` adds the frame 1 s
+            earlier in the same bag, its first frame where the bag is shorter), as the GVF's
+            ``algo.gvf.frame_lags``.
         steps, batch_size, lr: Adam updates of each model (the same for every fraction).
         flip: the paper's flip augmentation (half of each batch mirrored).
         gvf_predictor: a ``predictor.pt`` or GVF-BCQ ``policy.pt`` scored on the same rows
@@ -90,7 +90,7 @@ class ReadabilityConfig:
     gap_steps: int = 20
     fractions: list = field(default_factory=lambda: [0.125, 0.25, 0.5, 1.0])
     light: bool = True
-    history: list = field(default_factory=lambda: [0])
+    frame_lags: list = field(default_factory=lambda: [0])
     steps: int = 3000
     batch_size: int = 64
     lr: float = 3e-4
@@ -126,9 +126,9 @@ def check_readability_config(cfg) -> None:
         bad("fractions", "need at least one fraction (an empty list only scores a gvf_predictor)")
     if any(not 0.0 < float(f) <= 1.0 for f in cfg.fractions):
         bad("fractions", "each fraction must lie in (0, 1]")
-    hist = list(cfg.history)
+    hist = list(cfg.frame_lags)
     if not hist or any(int(h) != h or int(h) < 0 for h in hist) or len(set(hist)) != len(hist):
-        bad("history", "need distinct whole numbers of rows >= 0, e.g. [0] or [0, 10]")
+        bad("frame_lags", "need distinct whole numbers of rows >= 0, e.g. [0] or [0, 10]")
     if not 0.0 < cfg.holdout_fraction < 1.0:
         bad("holdout_fraction", "must lie in (0, 1)")
     if cfg.gap_steps < 0:

@@ -126,7 +126,7 @@ def run_readability(cfg, out_dir) -> dict:
         net, mean, std = fit_regressor(train, rows, steps=cfg.steps, batch_size=cfg.batch_size,
                                        lr=cfg.lr, light=cfg.light, flip=cfg.flip, seed=cfg.seed,
                                        progress=cfg.progress, desc=f"fraction {f:g}",
-                                       history=[int(h) for h in cfg.history])
+                                       frame_lags=[int(h) for h in cfg.frame_lags])
         for data, score_rows, sc in scored:
             pred = predict_targets(net, mean, std, data, score_rows)
             for line in _score_rows(pred, data, score_rows, sc, names, all_cols):
@@ -165,7 +165,7 @@ def _score_gvf(cfg, scored, names):
                          f"{phi_names} share no gamma with readability.gammas {list(cfg.gammas)}")
     lines = []
     for data, rows, sc in scored:
-        obs = {"pixels": data.pixels[rows].numpy(), "speed": data.speed[rows].numpy(),
+        obs = {"pixels": data.frames(rows, pred.frame_lags).numpy(), "speed": data.speed[rows].numpy(),
                "last_action": data.last_action[rows].numpy()}
         phi = predict(pred, obs)[:, [k for k, _ in common]]
         lines += _score_rows(phi, data, rows, sc, [names[j] for _, j in common], [j for _, j in common])

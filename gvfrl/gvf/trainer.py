@@ -42,6 +42,7 @@ from ..training import (NonFiniteLossError, RunLoop, compile_step, generator_sta
 from .feeders import OfflineFeeder
 from .learner import GVFLearner, GVFLearnerConfig, make_proposal, make_target_policy
 from .policies import check_dims
+from ..data.frames import check_frame_lags
 
 __all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
 
@@ -78,6 +79,10 @@ class GVFTrainConfig(GVFLearnerConfig):
             listed too and means ``flip: true`` [choice: none, the paper's flip only]. Applied
             to the GVF batch and to the discriminator's batch, so that both networks see the
             same image distribution.
+        frame_lags: the frames the predictor and the discriminator read, stacked as image
+            channels, as lags in 10 Hz rows (:mod:`gvfrl.data.frames`) [paper: ``[0]``, the
+            current frame; ``[0, 10]`` adds the frame 1 s earlier, docs/gvf.md]. Travels with
+            ``predictor.pt`` and the policy file; closed loop stacks the same frames.
         image_hw: image size (H, W) [Jackal 60x120]; the train app reads it from the dataset.
         seed: global seed.
         log_every: CSV logging period in updates.
@@ -96,6 +101,7 @@ class GVFTrainConfig(GVFLearnerConfig):
     cycle_data: bool = True
     refresh_every: int = 0
     augment: Sequence[str] = ()
+    frame_lags: Sequence[int] = (0,)
     image_hw: Sequence[int] = (60, 120)
     seed: int = 0
     log_every: int = 100
@@ -136,6 +142,7 @@ class GVFTrainConfig(GVFLearnerConfig):
         if self.correction not in ("resampling", "weighting", "none"):
             raise ValueError(f"GVFTrainConfig.correction must be resampling/weighting/none, got {self.correction!r}")
         check_dims(self.tau_dims, len(self.tau_std), "GVFTrainConfig.tau_dims")
+        check_frame_lags(self.frame_lags, "GVFTrainConfig.frame_lags")
 
 
 class GVFTrainer(RunLoop):
@@ -233,11 +240,13 @@ class GVFTrainer(RunLoop):
         seed_everything(config.seed)
         h, w = (int(v) for v in config.image_hw)
         n_phi = len(config.cumulants) * len(config.gammas)
+        c_in = len(config.frame_lags)
         if predictor is None:
-            predictor = make_gvf_predictor(h, w, n_phi, light=config.light, channels_last=config.channels_last)
+            predictor = make_gvf_predictor(h, w, n_phi, light=config.light, channels_last=config.channels_last,
+                                           in_channels=c_in)
         if discriminator is None:
             discriminator = make_behavior_discriminator(h, w, light=config.light, channels_last=config.channels_last,
-                                                        action_dims=list(config.tau_dims))
+                                                        action_dims=list(config.tau_dims), in_channels=c_in)
         proposal = make_proposal(config)
         importance = ImportanceRatio(
             discriminator,
@@ -257,6 +266,7 @@ class GVFTrainer(RunLoop):
             cumulant_keys=config.cumulants,
             flip=config.flip,
             generator=torch.Generator().manual_seed(config.seed),
+            frame_lags=config.frame_lags,
         )
         feeder = OfflineFeeder(dataset, seed=config.seed, flip=config.flip, chunk_size=config.push_chunk, cycle=config.cycle_data)
         return cls(

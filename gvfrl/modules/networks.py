@@ -257,9 +257,10 @@ class BehaviorNetwork(nn.Module):
         return self.head(torch.cat([features, action.to(features.dtype)], dim=-1))
 
 
-def _encoder(height: int, width: int, light: bool, channels_last: bool) -> ImageStateEncoder:
+def _encoder(height: int, width: int, light: bool, channels_last: bool, in_channels: int = 1) -> ImageStateEncoder:
     return ImageStateEncoder(
-        height, width, channels=LIGHT_CHANNELS if light else PAPER_CHANNELS, channels_last=channels_last
+        height, width, channels=LIGHT_CHANNELS if light else PAPER_CHANNELS, in_channels=in_channels,
+        channels_last=channels_last
     )
 
 
@@ -271,6 +272,7 @@ def make_gvf_predictor(
     light: bool = False,
     channels_last: bool = True,
     out_key: str = "phi",
+    in_channels: int = 1,
 ) -> TensorDictModule:
     """The GVF predictor as a TensorDictModule reading pixels/speed/last_action, writing phi.
 
@@ -280,8 +282,9 @@ def make_gvf_predictor(
         light: use :data:`LIGHT_CHANNELS` instead of :data:`PAPER_CHANNELS`.
         channels_last: NHWC convolutions.
         out_key: output key (default ``"phi"``).
+        in_channels: image channels (1; ``len(frame_lags)`` stacked frames, :mod:`gvfrl.data.frames`).
     """
-    net = GVFNetwork(_encoder(height, width, light, channels_last), n_phi)
+    net = GVFNetwork(_encoder(height, width, light, channels_last, in_channels), n_phi)
     return TensorDictModule(net, in_keys=list(STATE_KEYS), out_keys=[out_key])
 
 
@@ -294,10 +297,12 @@ def make_behavior_discriminator(
     channels_last: bool = True,
     out_key: str = "behavior_logit",
     action_dims: Sequence[int] | None = None,
+    in_channels: int = 1,
 ) -> TensorDictModule:
     """The behavior discriminator as a TensorDictModule writing one logit (*B, 1); it reads the
-    action dimensions ``action_dims`` (None: all)."""
-    net = BehaviorNetwork(_encoder(height, width, light, channels_last), action_dim, action_dims=action_dims)
+    action dimensions ``action_dims`` (None: all) and images of ``in_channels`` stacked frames."""
+    net = BehaviorNetwork(_encoder(height, width, light, channels_last, in_channels), action_dim,
+                          action_dims=action_dims)
     return TensorDictModule(net, in_keys=[*STATE_KEYS, "action"], out_keys=[out_key])
 
 
