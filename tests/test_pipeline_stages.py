@@ -247,6 +247,24 @@ def test_the_gvf_variants_differ_from_their_experiment_only_in_their_field(ablat
     assert list(abl.eval_roads) == list(base.eval_roads) and abl.eval_seconds == base.eval_seconds
 
 
+def test_results_frames_is_results_readable_with_two_frames_for_gvf_and_e2e():
+    """+experiment=results_frames changes only the frames the GVF and E2E-BCQ read."""
+    from omegaconf import OmegaConf
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        new = compose("pipeline", overrides=["+experiment=results_frames"])
+        old = compose("pipeline", overrides=["+experiment=results_readable"])
+        pairs = [[compose("train", overrides=[f"algo={algo}", *pipeline.train_overrides_of(c, algo)]).algo
+                  for c in (new, old)] for algo in ("gvf_bcq", "e2e_bcq", "lowdim_bcq")]
+    (gn, go), (en, eo), (ln, lo) = [tuple(OmegaConf.to_container(x) for x in p) for p in pairs]
+    assert gn["gvf"].pop("frame_lags") == [0, 10] and go["gvf"].pop("frame_lags") == [0] and gn == go
+    assert en["bcq"].pop("frame_lags") == [0, 10] and eo["bcq"].pop("frame_lags") == [0] and en == eo
+    assert ln == lo
+    a, b = OmegaConf.to_container(new), OmegaConf.to_container(old)
+    for k in ("out", "gvf_overrides", "e2e_overrides"):
+        a.pop(k), b.pop(k)
+    assert a == b
+
+
 def test_the_prediction_check_gets_the_trained_tau(tmp_path, monkeypatch):
     """_check_predictions passes the GVF-BCQ config's tau (std and dims, gvf_overrides
     included) and cumulant scaling to the check."""
