@@ -167,3 +167,24 @@ def test_prediction_check_laps_stack_the_frames_of_the_run():
     assert two.shape == (len(one), 2, *one.shape[-2:])
     np.testing.assert_array_equal(two[:, 0], one[:, 0])
     np.testing.assert_array_equal(two[:, 1], one[np.maximum(np.arange(len(one)) - 3, 0), 0])
+
+
+def test_the_oracle_fed_predictions_reads_alpha0_beta0_of_the_stacked_frames(dataset, tmp_path):
+    from gvfrl.evaluation.policies import PredictedLowDim
+    from gvfrl.evaluation.predictions import load_predictor
+    path, predictor, _ = _gvf_policy(dataset, tmp_path)
+    src = PredictedLowDim(load_predictor(path))
+    src.reset(None)
+    frames = dataset["pixels"][:4].numpy()
+    for t in range(4):
+        obs = {"pixels": frames[t], "speed": np.float32(0.3), "last_action": np.array([0.1, 0.3], np.float32)}
+        got = src({}, obs)
+        td = TensorDict({"pixels": torch.from_numpy(np.concatenate([frames[t], frames[max(t - 2, 0)]]))[None],
+                         "speed": torch.tensor([[0.3]]), "last_action": torch.tensor([[0.1, 0.3]])}, [1])
+        with torch.no_grad():
+            phi = predictor(td)["phi"][0]
+        np.testing.assert_allclose(got, phi[[0, 4]].numpy(), rtol=1e-5, atol=1e-6)  # alpha@0, beta@0
+    import dataclasses
+    no_zero = dataclasses.replace(load_predictor(path), gammas=[0.5, 0.9, 0.95, 0.97])
+    with pytest.raises(ValueError, match="needs gamma 0"):
+        PredictedLowDim(no_zero)

@@ -117,8 +117,8 @@ def test_saved_oracle_drives_in_the_runner_on_the_sims_alpha_beta(tmp_path, monk
     seen = []
     real = policies.LowDimSource.__call__
 
-    def spy(self, info):
-        out = real(self, info)
+    def spy(self, info, obs=None):
+        out = real(self, info, obs)
         seen.append((out.copy(), info["alpha"], info["beta"]))
         return out
     monkeypatch.setattr(policies.LowDimSource, "__call__", spy)
@@ -130,6 +130,41 @@ def test_saved_oracle_drives_in_the_runner_on_the_sims_alpha_beta(tmp_path, monk
     for got, a, b in seen:
         np.testing.assert_allclose(got, [a, b], rtol=1e-6)
     assert np.all(np.abs(res.trace["cmd_steer"]) <= math.pi / 2 + 1e-6)
+
+
+def test_the_oracle_fed_a_predictor_steers_from_its_predictions(tmp_path, monkeypatch):
+    """policy.lowdim_predictor: the runner feeds the oracle the predictor's alpha@0, beta@0 (not
+    the simulator's); set beside the localization, or for a policy without lowdim, it is refused."""
+    from omegaconf import OmegaConf
+
+    from gvfrl.config import JackalEnvConfig
+    from gvfrl.evaluation import policies
+    from gvfrl.evaluation.config import CheckpointPolicyConfig
+    from gvfrl.evaluation.runner import RunSpec, run_one
+    from gvfrl.modules.networks import make_gvf_predictor
+    torch.manual_seed(0)
+    pred = make_gvf_predictor(60, 120, 8, light=True)
+    torch.save({"state_dict": pred.state_dict(), "n_phi": 8, "gammas": [0.0, 0.5, 0.9, 0.95], "light": True,
+                "image_hw": [60, 120]}, tmp_path / "predictor.pt")
+    trainer = BCQTrainer(BCQTrainConfig(hidden=16, num_action_samples=2), sampler=None, state_dim=5,
+                         state_key=LOWDIM_STATE_KEY)
+    path = save_policy(tmp_path / "policy.pt", "lowdim_bcq", trainer, spec={"state": LOWDIM_STATE_KEY})
+    pcfg = CheckpointPolicyConfig(path=str(path), num_samples=2, lowdim_predictor=str(tmp_path / "predictor.pt"))
+    cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig), "policy": OmegaConf.structured(pcfg),
+                            "seed": 0})
+    seen = []
+    real = policies.PredictedLowDim.__call__
+
+    def spy(self, info, obs=None):
+        out = real(self, info, obs)
+        seen.append((out.copy(), info["alpha"], info["beta"]))
+        return out
+    monkeypatch.setattr(policies.PredictedLowDim, "__call__", spy)
+    run_one(cfg, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
+    assert seen and all(np.abs(got - [a, b]).max() > 1e-3 for got, a, b in seen)  # not the truth
+    both = OmegaConf.merge(cfg, {"policy": {"localization": {"enabled": True}}})
+    with pytest.raises(ValueError, match="choose one"):
+        run_one(both, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
 
 
 def test_pipeline_trains_the_oracle_with_the_bcq_budget_of_gvf_bcq(tmp_path):

@@ -10,3 +10,4 @@ num_samples: null    # BCQ candidate actions per step; null = the trained value
 device: auto       # auto | cpu | cuda | cuda:N (auto: CUDA when present)
 action_key: action
 torch_threads: 1
+lowdim_predictor: null   # the oracle (lowdim_bcq) fed alpha@0, beta@0 of this predictor.pt / policy.pt instead of the truth

@@ -114,7 +114,9 @@ class CheckpointPolicyConfig:
     ``device``: torch device of the actor; ``torch_threads``: intra-op threads per worker.
     ``localization``: for a policy that reads ``lowdim`` (the oracle, ``algo=lowdim_bcq``): off
     (default) = the simulator's alpha and beta; on = those of the localized pose (the MPC's
-    sensor, its defaults the appendix-like ones).
+    sensor, its defaults the appendix-like ones). ``lowdim_predictor``: for the same policy, a
+    ``predictor.pt`` or GVF-BCQ ``policy.pt`` whose alpha@0 and beta@0, read from the camera,
+    stand in for the simulator's (the oracle driven by predictions); None = off.
     """
 
     name: str = "checkpoint"
@@ -127,6 +129,7 @@ class CheckpointPolicyConfig:
     torch_threads: int = 1
     localization: LocalizationNoiseConfig = field(
         default_factory=lambda: LocalizationNoiseConfig(enabled=False))
+    lowdim_predictor: Optional[str] = None
 
 
 @dataclass

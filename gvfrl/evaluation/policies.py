@@ -273,7 +273,7 @@ class LowDimSource:
         if self.noise is not None:
             self.noise.reset()
 
-    def __call__(self, info: dict) -> np.ndarray:
+    def __call__(self, info: dict, obs: dict | None = None) -> np.ndarray:
         if self.noise is None:
             return np.array([info["alpha"], info["beta"]], np.float32)
         if self.road is None:
@@ -281,6 +281,35 @@ class LowDimSource:
         pose = self.noise(np.asarray(info["pose"], np.float64))
         q = self.road.query(pose[None, :2], pose[None, 2])
         return np.array([q.alpha[0], q.beta[0]], np.float32)
+
+
+class PredictedLowDim:
+    """``lowdim`` = [alpha@0, beta@0] of a GVF predictor on the camera image: the oracle
+    (``algo=lowdim_bcq``, trained on the true alpha and beta) driven by predictions instead
+    (``policy.lowdim_predictor``), to tell how accurate gamma-0 predictions must be for it.
+    The predictor's frames (``frame_lags``) are stacked since the run's reset."""
+
+    def __init__(self, predictor):
+        from ..data.frames import FrameStack
+        names = predictor.names()
+        missing = [n for n in ("alpha@0", "beta@0") if n not in names]
+        if missing:
+            raise ValueError(f"policy.lowdim_predictor: {predictor.path} has no {missing} "
+                             f"(its predictions: {names}); it needs gamma 0")
+        self.predictor, self.cols = predictor, [names.index("alpha@0"), names.index("beta@0")]
+        self.frames = FrameStack(predictor.frame_lags)
+
+    def reset(self, env) -> None:
+        self.frames.reset()
+
+    def __call__(self, info: dict, obs: dict | None = None) -> np.ndarray:
+        from .predictions import predict
+        if obs is None:
+            raise ValueError("PredictedLowDim reads the observation: call it with obs")
+        x = {"pixels": self.frames.push(np.asarray(obs["pixels"], np.uint8))[None],
+             "speed": np.asarray(obs["speed"], np.float32).reshape(1, 1),
+             "last_action": np.asarray(obs["last_action"], np.float32).reshape(1, 2)}
+        return predict(self.predictor, x)[0, self.cols].astype(np.float32)
 
 
 class TensorDictPolicy:
@@ -339,7 +368,7 @@ class TensorDictPolicy:
                 "last_action": torch.as_tensor(np.asarray(obs["last_action"],
                                                           np.float32)).reshape(1, 2)}
         if self.lowdim is not None:
-            data["lowdim"] = torch.as_tensor(self.lowdim(info)).reshape(1, 2)
+            data["lowdim"] = torch.as_tensor(self.lowdim(info, obs)).reshape(1, 2)
         return TensorDict(data, batch_size=[1], device=self.device)
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
@@ -431,16 +460,31 @@ def load_checkpoint_module(path: str, loader: str | None, env, device: str,
     return module
 
 
+def get_opt(pcfg, key: str, default=None):
+    """``pcfg.<key>`` of a DictConfig, dataclass or dict-like node (``default`` when absent)."""
+    return pcfg.get(key, default) if hasattr(pcfg, "get") else getattr(pcfg, key, default)
+
+
 @register_policy("checkpoint")
 def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
     from ..training.device import resolve_device
     device = str(resolve_device(pcfg.device, "policy.device"))
     module = load_checkpoint_module(pcfg.path, pcfg.loader, env, device, pcfg.num_samples)
     lowdim = None
-    if "lowdim" in getattr(module, "in_keys", ()):  # the oracle: alpha, beta from the sim or a localization
-        loc = pcfg.get("localization") if hasattr(pcfg, "get") else getattr(pcfg, "localization", None)
-        noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
-        lowdim = LowDimSource(noise)
+    if "lowdim" in getattr(module, "in_keys", ()):  # the oracle: alpha, beta from the sim, a localization
+        loc, predictor = get_opt(pcfg, "localization"), get_opt(pcfg, "lowdim_predictor")  # or a predictor
+        if predictor:
+            if loc is not None and loc.enabled:
+                raise ValueError("policy.lowdim_predictor and policy.localization.enabled=true both set the "
+                                 "oracle's alpha and beta: choose one")
+            from .predictions import load_predictor
+            lowdim = PredictedLowDim(load_predictor(predictor, device))
+        else:
+            noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
+            lowdim = LowDimSource(noise)
+    elif get_opt(pcfg, "lowdim_predictor"):
+        raise ValueError(f"policy.lowdim_predictor: the policy at {pcfg.path} does not read lowdim "
+                         "(only the oracle, algo=lowdim_bcq, does)")
     return TensorDictPolicy(module, device, pcfg.action_key, seed, lowdim=lowdim)
 
 
