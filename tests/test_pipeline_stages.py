@@ -265,6 +265,18 @@ def test_results_frames_is_results_readable_with_two_frames_for_gvf_and_e2e():
     assert a == b
 
 
+def test_results_frames_myopic_is_results_frames_with_gamma_0_only():
+    from omegaconf import OmegaConf
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        new = compose("pipeline", overrides=["+experiment=results_frames_myopic"])
+        old = compose("pipeline", overrides=["+experiment=results_frames"])
+        a, b = (OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *pipeline.gvf_bcq_overrides(c)]).algo)
+                for c in (new, old))
+    assert a["gvf"].pop("gammas") == [0.0] and b["gvf"].pop("gammas") == [0.0, 0.5, 0.9, 0.95] and a == b
+    assert a["gvf"]["frame_lags"] == [0, 10] and list(new.methods) == ["gvf_bcq"]
+    assert list(new.eval_roads) == list(old.eval_roads) and list(new.train_seeds) == list(old.train_seeds)
+
+
 def test_the_prediction_check_gets_the_trained_tau(tmp_path, monkeypatch):
     """_check_predictions passes the GVF-BCQ config's tau (std and dims, gvf_overrides
     included) and cumulant scaling to the check."""
