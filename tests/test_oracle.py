@@ -103,6 +103,26 @@ def test_lowdim_source_reads_the_sim_or_the_localized_pose():
     assert got[1] == pytest.approx(info["beta"], abs=1e-4)
 
 
+def _untrained_oracle(tmp_path):
+    """An oracle policy file (random weights): what the runner feeds it is under test, not how it drives."""
+    trainer = BCQTrainer(BCQTrainConfig(hidden=16, num_action_samples=2), sampler=None, state_dim=5,
+                         state_key=LOWDIM_STATE_KEY)
+    return save_policy(tmp_path / "policy.pt", "lowdim_bcq", trainer, spec={"state": LOWDIM_STATE_KEY})
+
+
+def _record_lowdim(monkeypatch, source_cls):
+    """Every ``lowdim`` a source class returns, beside the simulator's alpha and beta."""
+    seen = []
+    real = source_cls.__call__
+
+    def spy(self, info, obs=None):
+        out = real(self, info, obs)
+        seen.append((out.copy(), info["alpha"], info["beta"]))
+        return out
+    monkeypatch.setattr(source_cls, "__call__", spy)
+    return seen
+
+
 def test_saved_oracle_drives_in_the_runner_on_the_sims_alpha_beta(tmp_path, monkeypatch):
     """The runner feeds the oracle the simulator's alpha, beta at every step."""
     from omegaconf import OmegaConf
@@ -111,17 +131,8 @@ def test_saved_oracle_drives_in_the_runner_on_the_sims_alpha_beta(tmp_path, monk
     from gvfrl.evaluation import policies
     from gvfrl.evaluation.config import CheckpointPolicyConfig
     from gvfrl.evaluation.runner import RunSpec, run_one
-    trainer = BCQTrainer(BCQTrainConfig(hidden=16, num_action_samples=2), sampler=None, state_dim=5,
-                         state_key=LOWDIM_STATE_KEY)
-    path = save_policy(tmp_path / "policy.pt", "lowdim_bcq", trainer, spec={"state": LOWDIM_STATE_KEY})
-    seen = []
-    real = policies.LowDimSource.__call__
-
-    def spy(self, info, obs=None):
-        out = real(self, info, obs)
-        seen.append((out.copy(), info["alpha"], info["beta"]))
-        return out
-    monkeypatch.setattr(policies.LowDimSource, "__call__", spy)
+    path = _untrained_oracle(tmp_path)
+    seen = _record_lowdim(monkeypatch, policies.LowDimSource)
     cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig),
                             "policy": OmegaConf.structured(CheckpointPolicyConfig(path=str(path), num_samples=2)),
                             "seed": 0})
@@ -146,20 +157,11 @@ def test_the_oracle_fed_a_predictor_steers_from_its_predictions(tmp_path, monkey
     pred = make_gvf_predictor(60, 120, 8, light=True)
     torch.save({"state_dict": pred.state_dict(), "n_phi": 8, "gammas": [0.0, 0.5, 0.9, 0.95], "light": True,
                 "image_hw": [60, 120]}, tmp_path / "predictor.pt")
-    trainer = BCQTrainer(BCQTrainConfig(hidden=16, num_action_samples=2), sampler=None, state_dim=5,
-                         state_key=LOWDIM_STATE_KEY)
-    path = save_policy(tmp_path / "policy.pt", "lowdim_bcq", trainer, spec={"state": LOWDIM_STATE_KEY})
-    pcfg = CheckpointPolicyConfig(path=str(path), num_samples=2, lowdim_predictor=str(tmp_path / "predictor.pt"))
+    pcfg = CheckpointPolicyConfig(path=str(_untrained_oracle(tmp_path)), num_samples=2,
+                                  lowdim_predictor=str(tmp_path / "predictor.pt"))
     cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig), "policy": OmegaConf.structured(pcfg),
                             "seed": 0})
-    seen = []
-    real = policies.PredictedLowDim.__call__
-
-    def spy(self, info, obs=None):
-        out = real(self, info, obs)
-        seen.append((out.copy(), info["alpha"], info["beta"]))
-        return out
-    monkeypatch.setattr(policies.PredictedLowDim, "__call__", spy)
+    seen = _record_lowdim(monkeypatch, policies.PredictedLowDim)
     run_one(cfg, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
     assert seen and all(np.abs(got - [a, b]).max() > 1e-3 for got, a, b in seen)  # not the truth
     both = OmegaConf.merge(cfg, {"policy": {"localization": {"enabled": True}}})
