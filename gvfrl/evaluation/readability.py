@@ -194,9 +194,12 @@ class ReadabilityData:
         return len(self.targets)
 
     def segment_start(self) -> np.ndarray:
-        """(N,) index of the first row of each row's segment (``bag_id``'s contiguous runs)."""
-        b = np.asarray(self.bag_id)
-        return segment_starts(np.r_[b[1:] != b[:-1], True] if len(b) else np.zeros(0, bool))
+        """(N,) index of the first row of each row's segment (``bag_id``'s contiguous runs);
+        computed once (every batch of a frame-lagged regressor reads it)."""
+        if getattr(self, "_starts", None) is None or len(self._starts) != len(self.bag_id):
+            b = np.asarray(self.bag_id)
+            self._starts = segment_starts(np.r_[b[1:] != b[:-1], True] if len(b) else np.zeros(0, bool))
+        return self._starts
 
     def frames(self, rows, frame_lags: Sequence[int] = (0,)) -> torch.Tensor:
         """Images of ``rows`` (len(rows), len(frame_lags), H, W): channel k is the frame
