@@ -85,3 +85,29 @@ def test_adding_a_road_is_adding_a_file(tmp_path):
     assert list_roads("jackal", envs_dir=tmp_path) == ["mine"]
     w = load_world("jackal", "mine", envs_dir=tmp_path)
     assert w.road.half_width == pytest.approx(0.38)
+
+
+def test_damaged_variants_repeat_their_base():
+    """A -D road is its base road with damaged markings: same split, shape, geometry, lane and
+    surface (a copy-paste slip in its control points would silently test a different road)."""
+    damaged = [n for n in list_roads("jackal") if n.endswith("-D")]
+    assert len(damaged) == 5
+    for n in damaged:
+        s = load_road_spec(f"envs/jackal/{n}.yaml")
+        b = load_road_spec(f"envs/jackal/{s.base}.yaml")
+        assert s.damaged and not b.damaged and n == f"{s.base}-D", n
+        for f in ("split", "shape", "control_points", "corner_radius", "lane_width", "surface"):
+            assert getattr(s, f) == getattr(b, f), (n, f)
+
+
+def test_validation_roads_have_what_the_test_grid_fails_on():
+    """Choices are made on the validation roads (issue 26), so they carry the test roads'
+    hardest features: a corner as tight as complex's, and each kind of damage of the -D roads."""
+    specs = {s: [load_road_spec(f"envs/jackal/{n}.yaml") for n in list_roads("jackal", s)]
+             for s in ("validation", "test")}
+    tightest = {s: min(r.corner_radius for r in v if r.shape == "polygon" and not r.damaged)
+                for s, v in specs.items()}
+    assert tightest["validation"] <= tightest["test"] == 0.3
+    for kind in ("gaps", "fade", "distractors"):
+        assert any(getattr(r.marking, kind) for r in specs["test"])
+        assert any(getattr(r.marking, kind) for r in specs["validation"]), kind
