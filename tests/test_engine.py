@@ -3,6 +3,7 @@ checkpoints across devices, compiled-vs-eager parity, and the train app's kill +
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import random
@@ -200,8 +201,16 @@ def _compiled_pair(make, steps):
 
 
 @pytest.mark.slow
-def test_compiled_bcq_update_matches_eager():
-    """torch.compile of the BCQ update step gives the eager parameters after several steps."""
+def test_compiled_bcq_update_matches_eager(monkeypatch):
+    """torch.compile of the BCQ update step gives the eager parameters after several steps.
+
+    On the CPU the step is compiled with the ``aot_eager`` backend: dynamo's trace, its guards
+    and AOT autograd's joint graph (where our code could go wrong under compile: Python state
+    frozen into the graph, a graph break that drops an in-place update) without inductor's C++
+    code generation, which took 3/4 of the suite's slowest test and is PyTorch's to test. The
+    CUDA test below compiles with inductor."""
+    real_compile = torch.compile
+    monkeypatch.setattr(torch, "compile", functools.partial(real_compile, backend="aot_eager"))
     eager, compiled = _compiled_pair(lambda c: BCQTrainer(bcq_cfg(total_updates=4), PsiSource(), 11, compile=c), 4)
     torch.testing.assert_close(flat_params(compiled.loss), flat_params(eager.loss), rtol=1e-4, atol=1e-5)
     assert not torch.equal(flat_params(eager.loss), flat_params(BCQTrainer(bcq_cfg(), PsiSource(), 11).loss))
