@@ -10,7 +10,6 @@ docs/simulator.md.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import cv2
@@ -233,11 +232,21 @@ def preview_conditions(out_dir, road: str = "rectangle_round", scale: int = 2) -
     return paths
 
 
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "--conditions":
-        for p in preview_conditions(sys.argv[2] if len(sys.argv) > 2 else "outputs/preview"):
+def main(argv: list[str] | None = None) -> None:
+    """``python -m gvfrl.preview [OUT]`` or ``python -m gvfrl.preview --conditions [OUT]``."""
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m gvfrl.preview", description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", nargs="?", default="outputs/preview", help="output folder (default: %(default)s)")
+    ap.add_argument("--conditions", action="store_true",
+                    help="draw the simulator's conditions (docs/simulator.md) instead of the laps")
+    args = ap.parse_args(argv)
+    if args.conditions:
+        for p in preview_conditions(args.out):
             print(p)
-        sys.exit(0)
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else "outputs/preview")
+        return
     for w, r in (("jackal", "rectangle_round"), ("torcs", "dirt-4")):
-        print(json.dumps(preview_lap(w, r, out)))
+        print(json.dumps(preview_lap(w, r, Path(args.out))))
+
+
+if __name__ == "__main__":
+    main()
