@@ -83,6 +83,17 @@ def test_resume_equals_uninterrupted(dataset, tmp_path, rate):
         assert list(csv.reader(f)) == full_rows
 
 
+def test_history_keeps_the_newest_records_in_order(dataset):
+    # a ring of 7 rows written 19 times: the history is the trace's last 7 records, oldest
+    # first (an off-by-one in the ring's start, or rows read in storage order, fails)
+    trainer = GVFTrainer.offline(config(total_updates=19, history_size=7), dataset)
+    trace = trainer.train(5)
+    assert trainer.history == trace  # not yet wrapped: all 5, and exactly the step records
+    trace += trainer.train()
+    assert len(trace) == 19 and trainer.history == trace[-7:]
+    assert len({r["loss_gvf"] for r in trace}) > 7  # the records differ from step to step
+
+
 def test_resume_refuses_another_config(dataset, tmp_path):
     GVFTrainer.offline(config(total_updates=3), dataset, out_dir=tmp_path).train()
     other = GVFTrainer.offline(config(total_updates=6, capacity=64), dataset, out_dir=tmp_path)

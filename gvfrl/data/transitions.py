@@ -157,14 +157,13 @@ class DatasetTransitions:
         vi = vindex.numpy()
         rows = vi >> 1
         n = len(rows)
-        if with_next:
-            pixels, low = self._pixel_pairs[rows], self._low_pairs[rows]  # (B, 2, ...)
-        else:
-            pixels, low = np.take(self._pixels_np, rows, axis=0), np.take(self._low, rows, axis=0)
+        low = self._low_pairs[rows] if with_next else np.take(self._low, rows, axis=0)  # (B, [2,] 5 + k)
         if self._starts is not None:  # stacked frames: (B, [2,] L * C, H, W), one gather
             at = np.stack([rows, rows + 1], 1) if with_next else rows
             frames = np.take(self._pixels_np, lagged_rows(at, self.frame_lags, self._starts), axis=0)
             pixels = frames.reshape(*at.shape, -1, *frames.shape[-2:])
+        else:  # (B, [2,] C, H, W)
+            pixels = self._pixel_pairs[rows] if with_next else np.take(self._pixels_np, rows, axis=0)
         if self.flip:
             flipped = (vi & 1).astype(bool)
             if flipped.any():

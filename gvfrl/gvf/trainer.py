@@ -46,6 +46,10 @@ from ..data.frames import check_frame_lags
 
 __all__ = ["GVFTrainConfig", "GVFTrainer", "NonFiniteLossError", "make_adam"]
 
+#: what each step records in :attr:`GVFTrainer.history` (floats): the two losses and the
+#: batch's rho_bar
+HISTORY_KEYS = ("loss_gvf", "loss_behavior", "rho_bar")
+
 
 @dataclass
 class GVFTrainConfig(GVFLearnerConfig):
@@ -207,7 +211,12 @@ class GVFTrainer(RunLoop):
         #: transitions pushed per update after the warm-up (the mean rate of the schedule)
         self.push_rate = float(config.push_per_update) if not config.data_passes else \
             (self._push_target(max(self.total - 1, 1)) - config.warmup) / max(self.total - 1, 1)
-        self.history: list[dict] = []
+        # the last `history_size` step records (HISTORY_KEYS), a ring of rows on the learner's
+        # device: one preallocated tensor, so that a long run keeps no per-step allocation
+        # alive (10,000 kept 0-d tensors fragmented glibc's heap: ~1 MB more each update with
+        # three frames, docs/results_readable.md section 6); read with :attr:`history`
+        self._trace = torch.zeros(max(int(config.history_size), 1), len(HISTORY_KEYS), device=self.device)
+        self._traced = 0
         from ..data.augment import split_augmentations
         self.augmentations = split_augmentations(config.augment, "GVFTrainConfig.augment")[1]
         self.augment_generator = torch.Generator(device=self.device).manual_seed(config.seed + 7919)
@@ -361,13 +370,20 @@ class GVFTrainer(RunLoop):
         return metrics
 
     def after_step(self, metrics: dict, before: int) -> None:
-        record = {k: metrics[k] for k in ("loss_gvf", "loss_behavior", "rho_bar")}
-        if self.compiled:  # a compiled (CUDA-graphed) step reuses its output memory at the next call
-            record = {k: v.clone() for k, v in record.items()}
-        self.history.append(record)
-        if len(self.history) > 2 * max(self.config.history_size, 1):
-            del self.history[: len(self.history) - self.config.history_size]
-        self._last_record = record
+        # copied into the ring (also out of a CUDA-graphed step's reused output memory)
+        row = self._traced % len(self._trace)
+        self._trace[row] = torch.stack([metrics[k].detach().reshape(()).float() for k in HISTORY_KEYS])
+        self._traced += 1
+        self._last_record = dict(zip(HISTORY_KEYS, self._trace[row].clone().unbind()))
+
+    @property
+    def history(self) -> list[dict[str, float]]:
+        """The step records of this process, oldest first, at most ``history_size`` (the newest):
+        ``{"loss_gvf", "loss_behavior", "rho_bar"}`` as floats (one host read of the ring)."""
+        n, size = self._traced, len(self._trace)
+        rows = self._trace.cpu().tolist()
+        order = range(n) if n <= size else [(n + i) % size for i in range(size)]
+        return [dict(zip(HISTORY_KEYS, rows[i])) for i in order]
 
     def train_step(self) -> dict:
         """One GVF and one discriminator update; returns ``loss_gvf``, ``loss_behavior``,
