@@ -87,6 +87,26 @@ def test_score_exact_values():
     assert score(np.zeros(11), t)["corr"] is None
 
 
+def test_score_slope_and_tail_exact_values():
+    # truth -1 .. 1 in 20 steps (21 rows, mean 0); the tail is the 2 rows farthest from the
+    # mean: -1 and +1
+    t = np.linspace(-1, 1, 21)
+    s = score(0.5 * t + 0.2, t)  # shrunk by half (and shifted: the slope ignores the shift)
+    assert s["slope"] == pytest.approx(0.5)
+    assert s["tail_mae"] == pytest.approx((abs(-1 - (-0.3)) + abs(1 - 0.7)) / 2)
+    # shortfall toward the mean: at -1 the prediction -0.3 is 0.7 short, at +1 0.7 is 0.3 short
+    assert s["tail_shrink"] == pytest.approx((0.7 + 0.3) / 2)
+    s = score(2.0 * t, t)  # overshooting: slope 2, negative shortfall
+    assert s["slope"] == pytest.approx(2.0) and s["tail_shrink"] == pytest.approx(-1.0)
+    s = score(t, t)
+    assert s["slope"] == pytest.approx(1.0) and s["tail_mae"] == 0 and s["tail_shrink"] == 0
+    # a skewed truth: the tail is taken about its mean, not about 0
+    u = np.r_[np.zeros(18), 3.0, 3.0]
+    s = score(np.r_[np.zeros(18), 2.0, 2.0], u)  # mean 0.3: the two 3.0 rows are the tail
+    assert s["tail_shrink"] == pytest.approx(1.0) and s["tail_mae"] == pytest.approx(1.0)
+    assert score(np.zeros(11), t[:11])["slope"] is None and score(t[:9], t[:9])["tail_mae"] is None
+
+
 def _bar_images(alpha, beta, h=24, w=48):
     """Two white bars: the top one at column w/2 + alpha w/3, the bottom one at w/2 + beta w/3,
     so that the mirror image shows -alpha and -beta (the flip's premise)."""

@@ -139,18 +139,40 @@ def prefix_rows(rows: np.ndarray, bag_id: np.ndarray, fraction: float) -> np.nda
     return np.concatenate(out) if out else rows[:0]
 
 
+#: the share of scored rows, farthest from the truth's mean, that ``tail_*`` scores
+TAIL_SHARE = 0.1
+
+
 def score(pred: np.ndarray, true: np.ndarray) -> dict:
-    """n, Pearson corr, rank corr (Spearman, ties averaged), MAE and the truth's std; the
-    correlations are None when either side is constant or fewer than 3 rows are scored."""
+    """n, Pearson corr, rank corr (Spearman, ties averaged), MAE, the truth's std and how the
+    predictions treat the extreme truths:
+
+    * ``slope``: the least-squares slope of the prediction on the truth, cov(p, t) / var(t):
+      1 for predictions on the truth's scale, below 1 for predictions shrunk toward the mean
+      (a regressor that cannot tell the large values apart);
+    * ``tail_mae`` and ``tail_shrink``: over the :data:`TAIL_SHARE` of rows whose truth is
+      farthest from its mean (a road angle at a tight corner), the MAE and the mean shortfall
+      toward the mean, ``mean(sign(t - m) * (t - p))`` with m the truth's mean (> 0: too
+      small in magnitude; the prediction's error where the corners are).
+
+    The correlations and the slope are None when either side is constant or fewer than 3 rows
+    are scored; the tail scores when fewer than 10 rows are."""
     p, t = np.asarray(pred, np.float64), np.asarray(true, np.float64)
     out = {"n": int(len(t)), "corr": None, "rank_corr": None,
            "mae": float(np.abs(p - t).mean()) if len(t) else None,
-           "true_std": float(t.std()) if len(t) else None}
+           "true_std": float(t.std()) if len(t) else None, "slope": None,
+           "tail_mae": None, "tail_shrink": None}
     if len(t) >= 3 and p.std() > 1e-12 and t.std() > 1e-12:
         out["corr"] = float(np.corrcoef(p, t)[0, 1])
+        out["slope"] = float(((p - p.mean()) * (t - t.mean())).mean() / t.var())
         rp, rt = rankdata(p), rankdata(t)
         if rp.std() > 0 and rt.std() > 0:
             out["rank_corr"] = float(np.corrcoef(rp, rt)[0, 1])
+    if len(t) >= 10:
+        dev = t - t.mean()
+        tail = np.argsort(-np.abs(dev), kind="stable")[:max(int(round(TAIL_SHARE * len(t))), 1)]
+        out["tail_mae"] = float(np.abs(p[tail] - t[tail]).mean())
+        out["tail_shrink"] = float((np.sign(dev[tail]) * (t[tail] - p[tail])).mean())
     return out
 
 

@@ -34,7 +34,7 @@ from .readability_config import check_readability_config
 __all__ = ["road_scope", "run_readability", "CSV_COLUMNS"]
 
 CSV_COLUMNS = ["model", "fraction", "n_train_rows", "scope", "road", "target", "n", "corr",
-               "rank_corr", "mae", "true_std"]
+               "rank_corr", "mae", "true_std", "slope", "tail_mae", "tail_shrink"]
 
 
 def road_scope(road: str, world: str = "jackal") -> str:
