@@ -239,11 +239,14 @@ def test_train_app_resumes_after_kill_9_with_byte_equal_logs(tmp_path):
     command: the model and every CSV file are byte-equal to an uninterrupted run's."""
     from gvfrl.data.synthetic import write_synthetic_dataset_folder
     data = write_synthetic_dataset_folder(tmp_path / "ds", 60, H, W, seed=2)
+    # killed at the first checkpoint from update 40 on; the 120 updates after it (30
+    # checkpoints, seconds) leave the 50 ms poll ample time to kill it before it ends
+    TOTAL = 160
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "OMP_NUM_THREADS": "1"}
     full = tmp_path / "full"
-    subprocess.run(_train_cmd(full, data, 400), check=True, env=env, capture_output=True, timeout=300)
+    subprocess.run(_train_cmd(full, data, TOTAL), check=True, env=env, capture_output=True, timeout=300)
     run = tmp_path / "run"
-    proc = subprocess.Popen(_train_cmd(run, data, 400), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(_train_cmd(run, data, TOTAL), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     ckpt = run / "gvf" / "checkpoint.pt"
     while time.time() < deadline and proc.poll() is None:
@@ -254,12 +257,12 @@ def test_train_app_resumes_after_kill_9_with_byte_equal_logs(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     assert not (run / "gvf" / "DONE").exists()
-    subprocess.run(_train_cmd(run, data, 400), check=True, env=env, capture_output=True, timeout=300)
+    subprocess.run(_train_cmd(run, data, TOTAL), check=True, env=env, capture_output=True, timeout=300)
     a, b = load_checkpoint(full / "gvf" / "checkpoint.pt"), load_checkpoint(run / "gvf" / "checkpoint.pt")
-    assert a["step"] == b["step"] == 400
+    assert a["step"] == b["step"] == TOTAL
     # the summary's time is this process's: it says from which update it ran
     assert json.loads((full / "gvf" / "DONE").read_text())["resumed_at"] == 0
-    assert 40 <= json.loads((run / "gvf" / "DONE").read_text())["resumed_at"] < 400
+    assert 40 <= json.loads((run / "gvf" / "DONE").read_text())["resumed_at"] < TOTAL
     # the final buffer's rho statistics travel with the stage and match after a resume
     done_full, done_run = (json.loads((d / "gvf" / "DONE").read_text()) for d in (full, run))
     assert done_full["buffer"] == done_run["buffer"] and 0 < done_full["buffer"]["rho_ess"] <= 1
