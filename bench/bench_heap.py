@@ -80,19 +80,18 @@ def main() -> None:
         print(f"bench_heap: needs glibc's mallinfo2 ({err})", file=sys.stderr)
         sys.exit(2)
     torch.set_num_threads(1)
-    tmp = None
-    if args.dataset:
-        ds, _ = open_dataset(args.dataset)
-    else:
-        tmp = tempfile.mkdtemp(prefix="gvfrl_bench_heap_")
-        ds = make_synthetic_dataset(4000, 60, 120, n_bags=8, seed=0, path=f"{tmp}/data")
+    tmp = tempfile.mkdtemp(prefix="gvfrl_bench_heap_")  # the run's logs (and the synthetic data)
     try:
+        if args.dataset:
+            ds, _ = open_dataset(args.dataset)
+        else:
+            ds = make_synthetic_dataset(4000, 60, 120, n_bags=8, seed=0, path=f"{tmp}/data")
         cfg = GVFTrainConfig(capacity=50_000, warmup=200, batch_size=args.batch, gammas=(0.0,), light=True,
                              channels_last=True, total_updates=args.warmup_updates + args.updates,
                              frame_lags=tuple(args.frame_lags), image_hw=tuple(ds.get("pixels").shape[-2:]),
                              history_size=args.history_size, log_every=100, checkpoint_every=0)
         # as the train app runs it: CSV rows every 100 updates, no per-step host read
-        trainer = GVFTrainer.offline(cfg, ds, out_dir=f"{tmp or tempfile.mkdtemp(prefix='gvfrl_bench_heap_')}/run")
+        trainer = GVFTrainer.offline(cfg, ds, out_dir=f"{tmp}/run")
         trainer.train(args.warmup_updates, trace=False)
         before, t0 = main_arena(), time.time()
         if args.side == "tensor_list":  # the old history: each update's own 0-d metric tensors kept
@@ -109,8 +108,7 @@ def main() -> None:
         trainer.train(args.updates, trace=False)
         after, seconds = main_arena(), time.time() - t0
     finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)
     growth = (after["heap_mb"] - before["heap_mb"]) / args.updates * 1000
     print(json.dumps({
         "growth": round(growth, 1), "dataset": args.dataset or "synthetic 4000 x 60 x 120",
