@@ -40,10 +40,12 @@ def params(trainer):
     return torch.cat([p.detach().flatten() for p in trainer.gvf_loss.parameters()] + [p.detach().flatten() for p in trainer.behavior_loss.parameters()])
 
 
-@pytest.mark.parametrize("rate", ["push_per_update", "data_passes"])
+@pytest.mark.parametrize("rate", ["push_per_update", "data_passes", "target_network"])
 def test_resume_equals_uninterrupted(dataset, tmp_path, rate):
-    # data_passes=2.3: a fractional push rate ((2.3 * 74 - 48) / 39 = 3.13 per update)
-    cfg = config() if rate == "push_per_update" else config(push_per_update=1, data_passes=2.3)
+    # data_passes=2.3: a fractional push rate ((2.3 * 74 - 48) / 39 = 3.13 per update);
+    # target_network: the bootstrap target's parameters travel with the checkpoint
+    cfg = {"push_per_update": config(), "data_passes": config(push_per_update=1, data_passes=2.3),
+           "target_network": config(gvf_target_rate=0.2)}[rate]
     full = GVFTrainer.offline(cfg, dataset, out_dir=tmp_path / "full")
     trace_full = full.train()
     assert len(trace_full) == 40
@@ -81,6 +83,26 @@ def test_resume_equals_uninterrupted(dataset, tmp_path, rate):
         full_rows = list(csv.reader(f))
     with open(tmp_path / "run" / "gvf" / "scalars" / "loss_gvf.csv") as f:
         assert list(csv.reader(f)) == full_rows
+
+
+def test_gvf_target_network_moves_by_the_soft_update(dataset):
+    # gvf_target_rate r: after each update the target is (1 - r) target + r theta, exactly
+    # (a target left at its start, or set to theta, fails); r = 0 keeps none (the paper's)
+    assert GVFTrainer.offline(config(), dataset).learner.gvf_target is None
+    trainer = GVFTrainer.offline(config(gvf_target_rate=0.25, total_updates=3), dataset)
+    loss = trainer.learner.gvf_loss
+    params = lambda td: [p.detach().clone() for p in td.values(True, True)]  # noqa: E731
+    target = params(loss.target_predictor_params)
+    assert all(torch.equal(a, b) for a, b in zip(target, params(loss.predictor_params)))
+    for _ in range(3):
+        trainer.train(1, trace=False)
+        theta = params(loss.predictor_params)
+        target = [0.75 * t + 0.25 * p for t, p in zip(target, theta)]
+        now = params(loss.target_predictor_params)
+        assert all(torch.allclose(a, b, atol=1e-7) for a, b in zip(now, target))
+        assert not all(torch.equal(a, b) for a, b in zip(now, theta))
+    with pytest.raises(ValueError, match="gvf_target_rate = 1.5"):
+        GVFTrainer.offline(config(gvf_target_rate=1.5), dataset)
 
 
 def test_history_keeps_the_newest_records_in_order(dataset):

@@ -27,6 +27,7 @@ from ..modules.networks import BehaviorNetwork
 from ..objectives.behavior import BehaviorLoss
 from ..objectives.gvf import GVFLoss
 from ..objectives.precision import precision_dtype
+from ..objectives.target_update import FusedSoftUpdate
 from ..training.optim import make_adam
 from .policies import LastActionGaussian, UniformBox, check_dims
 
@@ -55,6 +56,10 @@ class GVFLearnerConfig:
         fused_adam: fused Adam kernels [speed]; fuse_next: one predictor forward over s and s'
         [speed; default off, see GVFLoss]; precision: "fp32" | "bf16" autocast of the
         networks [speed].
+        gvf_target_rate: soft-update rate, per update, of a target copy of the predictor
+            that the TD targets bootstrap from (theta' <- theta' + rate (theta - theta'));
+            0 bootstraps from the current parameters [paper: 0, Algorithm 1 line 13, "most
+            recent parameters"; a rate > 0 is a departure, docs/gvf.md].
     """
 
     gammas: Sequence[float] = (0.0, 0.5, 0.9, 0.95)
@@ -74,6 +79,7 @@ class GVFLearnerConfig:
     fused_adam: bool = True
     fuse_next: bool = False
     precision: str = "fp32"
+    gvf_target_rate: float = 0.0
 
 
 #: the learner's field names (shared by the offline and the online configs).
@@ -131,7 +137,15 @@ class GVFLearner(torch.nn.Module):
         low = precision_dtype(cfg.precision)
         self.gvf_loss = GVFLoss(predictor, gammas=list(cfg.gammas), n_cumulants=len(cfg.cumulants),
                                 correction=cfg.correction, scale_cumulant=cfg.scale_cumulant,
-                                fuse_next=cfg.fuse_next, autocast_dtype=low)
+                                fuse_next=cfg.fuse_next, autocast_dtype=low,
+                                delay_predictor=cfg.gvf_target_rate > 0)
+        if not 0.0 <= cfg.gvf_target_rate <= 1.0:
+            raise ValueError(f"gvf_target_rate = {cfg.gvf_target_rate}: must lie in [0, 1] (0 = no target network)")
+        # the bootstrap target's soft update, after each GVF step (its parameters are in
+        # gvf_loss's state_dict, so checkpoints carry them)
+        self.gvf_target = None
+        if cfg.gvf_target_rate > 0:
+            self.gvf_target = FusedSoftUpdate(self.gvf_loss, tau=cfg.gvf_target_rate)
         self.behavior_loss = BehaviorLoss(discriminator, self.proposal, autocast_dtype=low)
         self.gvf_optim = make_adam(self.gvf_loss.parameters(), cfg.lr_gvf, cfg.fused_adam, capturable=capturable)
         self.behavior_optim = make_adam(self.behavior_loss.parameters(), cfg.lr_behavior, cfg.fused_adam,
@@ -160,6 +174,8 @@ class GVFLearner(torch.nn.Module):
         self.gvf_optim.zero_grad(set_to_none=True)
         out["loss_gvf"].backward()
         self.gvf_optim.step()
+        if self.gvf_target is not None:
+            self.gvf_target.step()
         bout = self.behavior_loss(behavior_batch)
         if check is not None:
             check("loss_behavior", bout["loss_behavior"])
