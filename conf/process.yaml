@@ -15,6 +15,8 @@ roads: []                      # [{pattern: "circle_*", waypoints: wp/circle.csv
 workers: 0                     # 0 = min(2, number of bags); one process per bag
 skip_bad_bags: false
 skip_bad_frames: false         # true: corrupt frames / bad pose, action, IMU samples left out, counted
+beta_ahead_m: 0.0              # > 0: also the label beta_ahead, the road angle this far ahead (m; not the appendix's)
+relabel: false                 # true: add beta_ahead to the existing dataset `out` (poses re-read, no image decoded)
 progress: true
 
 grid:

@@ -17,13 +17,16 @@ register_configs()
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="process")
 def main(cfg: DictConfig) -> None:
-    """Process the bags of ``cfg.inputs`` into the dataset ``cfg.out``."""
+    """Process the bags of ``cfg.inputs`` into the dataset ``cfg.out`` (with ``relabel=true``: add
+    the extra labels to the existing dataset ``cfg.out``)."""
     from gvfrl.bags.build import build_dataset
+    from gvfrl.bags.relabel import relabel_dataset
+    from gvfrl.data.dataset import DatasetError
 
     obj = OmegaConf.to_object(cfg)
     try:
-        build_dataset(obj)
-    except (BagError, FileExistsError, FileNotFoundError, ValueError) as err:
+        (relabel_dataset if obj.relabel else build_dataset)(obj)
+    except (BagError, DatasetError, FileExistsError, FileNotFoundError, ValueError) as err:
         raise SystemExit(f"gvfrl.process: error: {err}") from None
 
 

@@ -233,6 +233,11 @@ def build_dataset(cfg: ProcessConfig, verbose: bool = True) -> dict:
     return meta
 
 
+def extra_keys(cfg: ProcessConfig) -> tuple[str, ...]:
+    """The optional keys (:data:`gvfrl.data.dataset.OPTIONAL`) ``cfg`` writes."""
+    return ("beta_ahead",) if cfg.beta_ahead_m > 0 else ()
+
+
 def _road_key(spec) -> tuple:
     return (spec.waypoints, spec.crossing, spec.half_width)
 
@@ -267,11 +272,12 @@ def _allocate(folder: Path, plans, live: list[int], road_ids: dict, cfg) -> tupl
             "bag_id": torch.from_numpy(bag_id),
             "road_id": torch.from_numpy(road_id),
             "stamp": torch.from_numpy(cat("stamp")),
+            **{k: torch.from_numpy(cat(k)) for k in extra_keys(cfg)},
         },
         batch_size=[n],
     )
     data = skeleton.memmap_like(folder, num_threads=0)
-    for k in KEYS:
+    for k in (*KEYS, *extra_keys(cfg)):
         if k != "pixels":
             data[k].copy_(skeleton[k])
     del skeleton, data
@@ -361,7 +367,7 @@ def _write(cfg, tmp: Path, plans, skipped, workers, bad, runner, specs) -> dict:
         "n_transitions": int(sum((~plans[i].columns["done"]).sum() for i in live)),
         "rate_hz": cfg.grid.rate_hz,
         "image": {"channels": 1, "height": shape[0], "width": shape[1], "dtype": "uint8"},
-        "keys": list(KEYS),
+        "keys": [*KEYS, *extra_keys(cfg)],
         "bags": summaries,
         "skipped": skipped,
         "roads": roads,

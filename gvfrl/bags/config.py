@@ -14,6 +14,8 @@ Where the paper is silent the defaults below are choices (documented in ``docs/b
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
@@ -239,6 +241,13 @@ class ProcessConfig:
             of failing the bag (default: fail; a silently damaged training set is worse than a
             stopped run).
         checks: the value checks' limits (:class:`ChecksConfig`).
+        beta_ahead_m: with a distance > 0 (m), also write the label ``beta_ahead``: the road
+            angle that far ahead of the robot's projection on the centreline (rad,
+            :func:`gvfrl.bags.labels.beta_ahead`; not in the appendix, docs/bags.md). 0 = the
+            appendix's labels only.
+        relabel: add the extra labels (``beta_ahead_m``) to the existing dataset ``out``
+            instead of writing a new one: its bags' poses are read again (no image is
+            decoded), checked to give its stored rows exactly, and the new column is added.
         progress: show a tqdm progress bar.
     """
 
@@ -254,6 +263,8 @@ class ProcessConfig:
     skip_bad_bags: bool = False
     skip_bad_frames: bool = False
     checks: ChecksConfig = field(default_factory=ChecksConfig)
+    beta_ahead_m: float = 0.0
+    relabel: bool = False
     progress: bool = True
 
 
@@ -417,6 +428,8 @@ def validate_process(cfg: ProcessConfig) -> None:
         raise _err("image.factor", im.factor, "must divide crop_w and crop_h - top")
     if cfg.workers < 0:
         raise _err("workers", cfg.workers, "must be >= 0")
+    if not (math.isfinite(cfg.beta_ahead_m) and cfg.beta_ahead_m >= 0):
+        raise _err("beta_ahead_m", cfg.beta_ahead_m, "must be a finite distance >= 0 m (0 = not written)")
     for name in ("max_pose_speed", "max_pose_yaw_rate", "max_abs_action", "max_abs_imu"):
         v = getattr(cfg.checks, name)
         if not v > 0:

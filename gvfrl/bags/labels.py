@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gvfrl.sim.road import Road
+from gvfrl.sim.road import Road, wrap_angle
 
 from .config import RoadSpec
 
@@ -34,6 +34,8 @@ __all__ = [
     "driving_direction",
     "initial_index",
     "label_poses",
+    "project_poses",
+    "beta_ahead",
 ]
 
 
@@ -152,6 +154,28 @@ def initial_index(road: Road, xy, yaw: float, k: int = 8) -> int:
     return int(cand[ok[0]] if len(ok) else cand[np.argmax(c)])
 
 
+def project_poses(road: Road, x, y, yaw, segment, window: int = 10):
+    """alpha, beta (eq. 13), the nearest waypoint index and the projection's arc length s (m)
+    at each pose: the search of :func:`label_poses`."""
+    xy = np.stack([np.asarray(x, float), np.asarray(y, float)], 1)
+    yaw = np.asarray(yaw, float)
+    if not road.crossing:
+        q = road.query(xy, yaw)
+        return q.alpha.astype(np.float32), q.beta.astype(np.float32), q.index, q.s
+    alpha = np.empty(len(xy), np.float32)
+    beta = np.empty(len(xy), np.float32)
+    index = np.empty(len(xy), np.int64)
+    s = np.empty(len(xy), np.float64)
+    prev = None
+    for t in range(len(xy)):
+        if t == 0 or segment[t] != segment[t - 1]:
+            prev = initial_index(road, xy[t], yaw[t])
+        q = road.query(xy[t:t + 1], yaw[t:t + 1], prev_index=prev, window=window)
+        alpha[t], beta[t], index[t], s[t] = q.alpha[0], q.beta[0], q.index[0], q.s[0]
+        prev = int(q.index[0])
+    return alpha, beta, index, s
+
+
 def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
     """alpha, beta (eq. 13) and the nearest waypoint index at each pose.
 
@@ -161,19 +185,17 @@ def label_poses(road: Road, x, y, yaw, segment, window: int = 10):
     heading agrees with the yaw (:func:`initial_index`; a choice, the appendix takes the plain
     nearest one, ambiguous when a segment starts on the crossing).
     """
-    xy = np.stack([np.asarray(x, float), np.asarray(y, float)], 1)
-    yaw = np.asarray(yaw, float)
-    if not road.crossing:
-        q = road.query(xy, yaw)
-        return q.alpha.astype(np.float32), q.beta.astype(np.float32), q.index
-    alpha = np.empty(len(xy), np.float32)
-    beta = np.empty(len(xy), np.float32)
-    index = np.empty(len(xy), np.int64)
-    prev = None
-    for t in range(len(xy)):
-        if t == 0 or segment[t] != segment[t - 1]:
-            prev = initial_index(road, xy[t], yaw[t])
-        q = road.query(xy[t:t + 1], yaw[t:t + 1], prev_index=prev, window=window)
-        alpha[t], beta[t], index[t] = q.alpha[0], q.beta[0], q.index[0]
-        prev = int(q.index[0])
+    alpha, beta, index, _ = project_poses(road, x, y, yaw, segment, window)
     return alpha, beta, index
+
+
+def beta_ahead(road: Road, s, yaw, ahead_m: float) -> np.ndarray:
+    """The road angle ``ahead_m`` metres ahead: ``clip(wrap(heading(s + ahead_m) - yaw),
+    -pi/2, pi/2)`` (rad), with ``s`` the projection's arc length (m, :func:`project_poses`) and
+    the heading interpolated as at a projection (:meth:`Road.heading_at`). ``ahead_m = 0`` is
+    beta. Not in the appendix: the label the camera sees, which at 0.36 m and more ahead of
+    the base does not show the road under the robot (docs/bags.md, "Extra labels")."""
+    if not np.isfinite(ahead_m) or ahead_m < 0:
+        raise ValueError(f"beta_ahead: ahead_m must be a finite distance >= 0 m, got {ahead_m}")
+    angle = wrap_angle(road.heading_at(np.asarray(s, np.float64) + float(ahead_m)) - np.asarray(yaw, np.float64))
+    return np.clip(angle, -np.pi / 2, np.pi / 2).astype(np.float32)

@@ -27,7 +27,7 @@ from .config import ProcessConfig, RoadSpec
 from .errors import BagError
 from .images import FrameError, decode_compressed, image_msg_to_gray
 from .integrity import check_streams
-from .labels import driving_direction, label_poses, load_roads_file, match_road, road_from_spec
+from .labels import beta_ahead, driving_direction, load_roads_file, match_road, project_poses, road_from_spec
 from .reader import bag_name, iter_frames, read_streams
 from .sync import NoOverlap, synchronize
 
@@ -167,11 +167,12 @@ def plan_bag(path, cfg: ProcessConfig, specs: list[RoadSpec], bad_frames: dict |
         direction = driving_direction(road, sync.x, sync.y, sync.yaw)
     if direction == "reverse":
         road = road.reversed()
-    alpha, beta, _ = label_poses(road, sync.x, sync.y, sync.yaw, sync.segment, window=spec.window)
+    alpha, beta, _, arc = project_poses(road, sync.x, sync.y, sync.yaw, sync.segment, window=spec.window)
     n = len(sync)
     columns = {
         "alpha": alpha.astype(np.float32),
         "beta": beta.astype(np.float32),
+        **({"beta_ahead": beta_ahead(road, arc, sync.yaw, cfg.beta_ahead_m)} if cfg.beta_ahead_m > 0 else {}),
         "speed": sync.speed.astype(np.float32),
         "action": sync.action.astype(np.float32),
         "last_action": sync.last_action.astype(np.float32),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-__all__ = ["open_dataset", "DatasetError", "EXPECTED"]
+__all__ = ["open_dataset", "DatasetError", "EXPECTED", "OPTIONAL"]
 
 
 class DatasetError(Exception):
@@ -29,6 +29,11 @@ EXPECTED = {
     "bag_id": ("int32", ()),
     "road_id": ("int32", ()),
     "stamp": ("float64", ()),
+}
+
+#: keys a dataset holds when processed with them (``python -m gvfrl.process beta_ahead_m=...``)
+OPTIONAL = {
+    "beta_ahead": ("float32", ()),
 }
 
 
@@ -67,8 +72,10 @@ def open_dataset(path):
     if td.batch_size != (n,):
         raise DatasetError(f"dataset {p}: data has batch size {tuple(td.batch_size)}, meta.json says {n} rows")
     img = meta.get("image", {})
-    for key, (dtype, shape) in EXPECTED.items():
+    for key, (dtype, shape) in {**EXPECTED, **OPTIONAL}.items():
         if key not in td.keys():
+            if key in OPTIONAL:
+                continue
             raise DatasetError(f"dataset {p}: key {key!r} missing")
         t = td[key]
         if str(t.dtype) != f"torch.{dtype}":
@@ -76,4 +83,9 @@ def open_dataset(path):
         want = (img.get("channels", 1), img.get("height"), img.get("width")) if shape is None else shape
         if tuple(t.shape[1:]) != tuple(want):
             raise DatasetError(f"dataset {p}: key {key!r} has shape {tuple(t.shape)}, expected (N, *{want})")
+    unlisted = [k for k in OPTIONAL if k in td.keys() and k not in meta.get("keys", [])]
+    if unlisted:
+        raise DatasetError(f"dataset {p}: data/ holds {unlisted}, which meta.json does not list (an "
+                           f"interrupted relabel?); run `python -m gvfrl.process out={p} relabel=true "
+                           f"beta_ahead_m=<m>` again")
     return td, meta

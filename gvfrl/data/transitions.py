@@ -43,7 +43,11 @@ def check_dataset(dataset: TensorDictBase, cumulant_keys: Sequence[str] = ("alph
         fields.setdefault(key, (torch.float32, ()))
     for key, (dtype, trailing) in fields.items():
         if key not in dataset.keys():
-            raise ValueError(f"dataset field {key!r} is missing (present: {sorted(dataset.keys())})")
+            hint = ""
+            if key == "beta_ahead":
+                hint = ("; add it with `python -m gvfrl.process out=<dataset> relabel=true "
+                        "beta_ahead_m=<m>` (the bags must still be at their recorded paths)")
+            raise ValueError(f"dataset field {key!r} is missing (present: {sorted(dataset.keys())}){hint}")
         value = dataset.get(key)
         if value.dtype != dtype:
             raise ValueError(f"dataset field {key!r} has dtype {value.dtype}, expected {dtype}")

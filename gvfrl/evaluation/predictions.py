@@ -68,10 +68,11 @@ class LoadedPredictor:
     n_phi: int
     path: str
     frame_lags: tuple = (0,)
+    cumulants: tuple = CUMULANT_NAMES
 
     def names(self) -> list[str]:
         """Prediction names in phi order, e.g. ``alpha@0.9`` (GVFLoss.gvf_names)."""
-        return [f"{c}@{g:g}" for c in CUMULANT_NAMES for g in self.gammas]
+        return [f"{c}@{g:g}" for c in self.cumulants for g in self.gammas]
 
 
 def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
@@ -99,9 +100,10 @@ def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
         raise ValueError(f"predictor: {path} lacks the field(s) {missing}")
     gammas = [float(g) for g in spec["gammas"]]
     n_phi = int(spec["n_phi"])
-    if n_phi != len(CUMULANT_NAMES) * len(gammas):
-        raise ValueError(f"predictor: {path} has n_phi={n_phi}, but {len(CUMULANT_NAMES)} "
-                         f"cumulants x gammas {gammas} make {len(CUMULANT_NAMES) * len(gammas)}")
+    cumulants = tuple(str(c) for c in spec.get("cumulants", CUMULANT_NAMES))
+    if n_phi != len(cumulants) * len(gammas):
+        raise ValueError(f"predictor: {path} has n_phi={n_phi}, but cumulants {list(cumulants)} "
+                         f"x gammas {gammas} make {len(cumulants) * len(gammas)}")
     h, w = spec.get("image_hw", (60, 120))
     from ..data.frames import check_frame_lags
     frame_lags = check_frame_lags(spec.get("frame_lags", (0,)), f"predictor: {path}: frame_lags")
@@ -113,7 +115,7 @@ def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
         module = make_gvf_predictor(int(h), int(w), n_phi, light=bool(spec.get("light", False)),
                                     in_channels=len(frame_lags))
     module.load_state_dict(weights)
-    return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path), frame_lags)
+    return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path), frame_lags, cumulants)
 
 
 def road_group(env) -> str:
@@ -292,6 +294,12 @@ def evaluate_predictions(cfg, out_dir) -> dict:
     tau = LastActionGaussian(list(cfg.tau_std), dims=list(cfg.tau_dims))
     from ..training.device import resolve_device
     predictor = load_predictor(cfg.predictor, resolve_device(cfg.device, "device"))
+    if tuple(predictor.cumulants) != CUMULANT_NAMES:
+        raise ValueError(f"predictor: {cfg.predictor} predicts the cumulants {list(predictor.cumulants)}; "
+                         f"the closed-loop check computes the Monte Carlo truth of {list(CUMULANT_NAMES)} "
+                         f"only: score it with `python -m gvfrl.readability fractions=[] "
+                         f"cumulants=[{','.join(predictor.cumulants)}] gvf_predictor={cfg.predictor} ...` "
+                         f"(or check_predictions=false in the pipeline)")
     names = predictor.names()
     t0 = time.perf_counter()
     laps = [_evaluate_lap(cfg, predictor, tau, road, direction)

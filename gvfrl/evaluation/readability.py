@@ -40,6 +40,7 @@ __all__ = [
     "target_names",
     "discounted_return",
     "readability_targets",
+    "cumulant_targets",
     "split_rows",
     "prefix_rows",
     "score",
@@ -94,17 +95,27 @@ def discounted_return(c: np.ndarray, done: np.ndarray, gamma: float, *, scale: b
     return g, remaining >= horizon_for([gamma], tol)
 
 
-def readability_targets(alpha, beta, done, gammas: Sequence[float], *, scale: bool = True,
-                        tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Targets (N, T) float32, their validity (N, T) bool and names (:func:`target_names`)."""
-    labels = {"alpha": np.asarray(alpha, np.float64), "beta": np.asarray(beta, np.float64)}
-    cols, valid = [labels["alpha"], labels["beta"]], [np.ones(len(done), bool)] * 2
-    for name in CUMULANTS:
+def cumulant_targets(labels, done, gammas: Sequence[float], cumulants: Sequence[str] = CUMULANTS, *,
+                     scale: bool = True, tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Targets (N, T) float32, their validity (N, T) bool and names (:func:`target_names`) of
+    the ``cumulants`` (names of ``labels``' (N,) arrays, e.g. a dataset's fields)."""
+    missing = [c for c in cumulants if c not in labels]
+    if missing:
+        raise ValueError(f"readability: cumulants {missing} are not among the labels {sorted(labels)}")
+    cols = [np.asarray(labels[c], np.float64) for c in cumulants]
+    valid = [np.ones(len(done), bool)] * len(cols)
+    for c in list(cols):
         for gamma in gammas:
-            g, v = discounted_return(labels[name], done, float(gamma), scale=scale, tol=tol)
+            g, v = discounted_return(c, done, float(gamma), scale=scale, tol=tol)
             cols.append(g)
             valid.append(v)
-    return (np.stack(cols, 1).astype(np.float32), np.stack(valid, 1), target_names(gammas))
+    return (np.stack(cols, 1).astype(np.float32), np.stack(valid, 1), target_names(gammas, cumulants))
+
+
+def readability_targets(alpha, beta, done, gammas: Sequence[float], *, scale: bool = True,
+                        tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """:func:`cumulant_targets` of the cumulants alpha and beta."""
+    return cumulant_targets({"alpha": alpha, "beta": beta}, done, gammas, CUMULANTS, scale=scale, tol=tol)
 
 
 def split_rows(bag_id: np.ndarray, holdout_fraction: float, gap_steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -197,12 +208,18 @@ class ReadabilityData:
     speed_scale: float = 1.0
 
     @classmethod
-    def from_dataset(cls, td, meta: dict, gammas: Sequence[float], *, scale: bool = True,
-                     tol: float = 1e-3) -> "ReadabilityData":
-        """From a processed dataset (:func:`gvfrl.data.dataset.open_dataset`)."""
+    def from_dataset(cls, td, meta: dict, gammas: Sequence[float], *, cumulants: Sequence[str] = CUMULANTS,
+                     scale: bool = True, tol: float = 1e-3) -> "ReadabilityData":
+        """From a processed dataset (:func:`gvfrl.data.dataset.open_dataset`); the targets are
+        those of the dataset fields ``cumulants``."""
         done = td["done"].numpy()
-        targets, valid, _ = readability_targets(td["alpha"].numpy(), td["beta"].numpy(), done,
-                                                gammas, scale=scale, tol=tol)
+        missing = [c for c in cumulants if c not in td.keys()]
+        if missing:
+            hint = (" (add beta_ahead with `python -m gvfrl.process out=<dataset> relabel=true beta_ahead_m=<m>`)"
+                    if "beta_ahead" in missing else "")
+            raise ValueError(f"readability.cumulants: the dataset has no field(s) {missing}{hint}")
+        targets, valid, _ = cumulant_targets({c: td[c].numpy() for c in cumulants}, done, gammas,
+                                             cumulants, scale=scale, tol=tol)
         road_id = td["road_id"].numpy()
         names = [r["name"] for r in meta.get("roads", [])]
         names += [f"road_{i}" for i in range(len(names), int(road_id.max(initial=-1)) + 1)]

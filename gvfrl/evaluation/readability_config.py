@@ -56,6 +56,9 @@ class ReadabilityConfig:
             the last ``holdout_fraction`` of each bag is held out (``world=jackal``).
         eval_datasets: processed datasets of other roads (validation, test): every row scored.
         torcs: the rollouts of ``world=torcs`` (:class:`TorcsRolloutsConfig`).
+        cumulants: the dataset fields whose values and returns are the targets (the GVF's
+            ``algo.gvf.cumulants``; ``[alpha, beta_ahead]`` for a dataset processed or relabelled
+            with ``beta_ahead_m``); ``world=torcs``: alpha and beta only.
         gammas: the continuations of the return targets (the GVF's; the Jackal default).
         scale_cumulant: (1 - gamma) scaling of the returns (the GVF's ``scale_cumulant``).
         truncation_tol: a return is scored if its segment goes on for gamma^K <= tol steps.
@@ -83,6 +86,7 @@ class ReadabilityConfig:
     dataset: Optional[str] = None
     eval_datasets: list = field(default_factory=list)
     torcs: TorcsRolloutsConfig = field(default_factory=TorcsRolloutsConfig)
+    cumulants: list = field(default_factory=lambda: ["alpha", "beta"])
     gammas: list = field(default_factory=lambda: [0.0, 0.5, 0.9, 0.95])
     scale_cumulant: bool = True
     truncation_tol: float = 1e-3
@@ -120,6 +124,11 @@ def check_readability_config(cfg) -> None:
                 raise ValueError(f"readability.torcs.{name} = {getattr(t, name)!r}: must be >= 1")
         if int(t.driver.episode_steps) < 2:
             raise ValueError(f"readability.torcs.driver.episode_steps = {t.driver.episode_steps!r}: must be >= 2")
+    cums = [str(c) for c in cfg.cumulants]
+    if not cums or len(set(cums)) != len(cums):
+        bad("cumulants", "need distinct dataset field names, e.g. [alpha, beta]")
+    if cfg.world == "torcs" and cums != ["alpha", "beta"]:
+        bad("cumulants", "world=torcs records alpha and beta only: cumulants=[alpha,beta]")
     if not list(cfg.gammas) or any(not 0.0 <= float(g) < 1.0 for g in cfg.gammas):
         bad("gammas", "need at least one gamma, each in [0, 1)")
     if not list(cfg.fractions) and not cfg.gvf_predictor:

@@ -54,8 +54,12 @@ def road_scope(road: str, world: str = "jackal") -> str:
 def _load(path: str, cfg) -> ReadabilityData:
     from ..data.dataset import open_dataset
     td, meta = open_dataset(path)
-    return ReadabilityData.from_dataset(td, meta, [float(g) for g in cfg.gammas],
-                                        scale=cfg.scale_cumulant, tol=cfg.truncation_tol)
+    try:
+        return ReadabilityData.from_dataset(td, meta, [float(g) for g in cfg.gammas],
+                                            cumulants=[str(c) for c in cfg.cumulants],
+                                            scale=cfg.scale_cumulant, tol=cfg.truncation_tol)
+    except ValueError as err:
+        raise ValueError(f"dataset {path}: {err}") from None
 
 
 def _sources(cfg, gammas) -> tuple[ReadabilityData, list]:
@@ -104,7 +108,7 @@ def run_readability(cfg, out_dir) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     gammas = [float(g) for g in cfg.gammas]
-    names = target_names(gammas)
+    names = target_names(gammas, [str(c) for c in cfg.cumulants])
     train, evals = _sources(cfg, gammas)
     train_rows, held_rows = split_rows(train.bag_id, cfg.holdout_fraction, cfg.gap_steps)
     scopes: dict = {}

@@ -256,6 +256,15 @@ class Road:
             angle=angle,
         )
 
+    def heading_at(self, s) -> np.ndarray:
+        """Road heading (rad) at arc lengths ``s`` (m, wraps), interpolated between the vertex
+        tangents as :meth:`query` does at a projection (so ``heading_at(query(...).s)`` is its
+        ``road_heading``)."""
+        s = np.asarray(s, dtype=np.float64) % self.length
+        j = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.points) - 1)
+        t = np.clip((s - self.s[j]) / self._seg_len[j], 0.0, 1.0)
+        return self._vertex_heading[j] + t * self._vertex_dh[j]
+
     def point_at(self, s: float) -> tuple[np.ndarray, float]:
         """Centerline position (m) and heading (rad) at arc length ``s`` (m, wraps)."""
         s = float(s) % self.length
