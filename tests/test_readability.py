@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from gvfrl.evaluation.readability import (ReadabilityData, discounted_return, fit_regressor,
+from gvfrl.evaluation.readability import (ReadabilityData, cumulant_targets, discounted_return, fit_regressor,
                                           predict_targets, prefix_rows, readability_targets,
                                           score, split_rows, target_names)
 
@@ -56,6 +56,40 @@ def test_targets_names_and_columns():
     np.testing.assert_allclose(y[:3, 2], alpha[1:])  # alpha@0 = next row's alpha
     np.testing.assert_allclose(y[:, 4], -y[:, 2], atol=1e-7)
     assert v[:, :2].all() and not v[3, 2:].any()
+
+
+def test_targets_of_other_cumulants_keep_their_order():
+    """cumulants=[alpha, beta_ahead]: the targets are those fields' values and returns, in the
+    order named (the GVF's phi order), whatever other labels the dataset holds."""
+    alpha = np.array([0.1, 0.2, 0.3, 0.4])
+    labels = {"alpha": alpha, "beta": -alpha, "beta_ahead": 2 * alpha}
+    done = np.array([False, False, False, True])
+    y, v, names = cumulant_targets(labels, done, [0.0], ["beta_ahead", "alpha"], tol=0.3)
+    assert names == ["beta_ahead_t", "alpha_t", "beta_ahead@0", "alpha@0"]
+    np.testing.assert_allclose(y[:, 0], 2 * alpha)
+    np.testing.assert_allclose(y[:3, 2], 2 * alpha[1:])
+    np.testing.assert_allclose(y[:3, 3], alpha[1:])
+    y2, _, _ = readability_targets(alpha, -alpha, done, [0.0], tol=0.3)
+    y3, _, _ = cumulant_targets(labels, done, [0.0], ["alpha", "beta"], tol=0.3)
+    np.testing.assert_array_equal(y2, y3)
+    with pytest.raises(ValueError, match="beta_far"):
+        cumulant_targets(labels, done, [0.0], ["alpha", "beta_far"])
+
+
+def test_a_predictor_names_its_own_cumulants(tmp_path):
+    from gvfrl.evaluation.predictions import load_predictor
+    from gvfrl.modules.networks import make_gvf_predictor
+    net = make_gvf_predictor(60, 120, 4, light=True)
+    spec = {"state_dict": net.state_dict(), "n_phi": 4, "light": True, "gammas": [0.0, 0.9],
+            "cumulants": ["alpha", "beta_ahead"], "image_hw": [60, 120]}
+    torch.save(spec, tmp_path / "predictor.pt")
+    assert load_predictor(tmp_path / "predictor.pt").names() == ["alpha@0", "alpha@0.9", "beta_ahead@0", "beta_ahead@0.9"]
+    torch.save({**spec, "cumulants": ["alpha"]}, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match=r"cumulants \['alpha'\] x gammas"):
+        load_predictor(tmp_path / "bad.pt")
+    del spec["cumulants"]  # a predictor.pt from before the field: alpha and beta
+    torch.save(spec, tmp_path / "old.pt")
+    assert load_predictor(tmp_path / "old.pt").names()[2:] == ["beta@0", "beta@0.9"]
 
 
 def test_split_rows_holds_out_each_bags_end_with_a_gap():

@@ -64,19 +64,20 @@ def _bad_frames(summary: dict, where: Path) -> dict:
     return out
 
 
-def _bag_path(summary: dict, cfg: ProcessConfig, where: Path) -> Path:
-    """The bag's recorded path, else the bag of that name among ``cfg.inputs``."""
+def _bag_path(summary: dict, inputs: list, where: Path) -> Path:
+    """The bag's recorded path, else the bag of that name among ``inputs``."""
     p = Path(summary["path"])
     if p.exists():
         return p
-    try:
-        found = {bag_name(b): b for b in find_bags(cfg.inputs)}
-    except FileNotFoundError:
-        found = {}
-    if summary["bag"] in found:
-        return found[summary["bag"]]
+    for item in inputs:
+        try:
+            found = {bag_name(b): b for b in find_bags([item])}
+        except FileNotFoundError:
+            continue
+        if summary["bag"] in found:
+            return found[summary["bag"]]
     raise FileNotFoundError(f"relabel: {where}: bag {summary['bag']} is not at {p} (its path when "
-                            f"processed) nor among inputs={list(cfg.inputs)}; run from the folder the "
+                            f"processed) nor among inputs={list(inputs)}; run from the folder the "
                             f"dataset was processed in or pass inputs=[<folder holding the bags>]")
 
 
@@ -127,7 +128,7 @@ def relabel_dataset(cfg: ProcessConfig, verbose: bool = True) -> dict:
         if not np.all(bag_id[rows] == k):
             raise ValueError(f"relabel: {out}: rows {start}..{start + n - 1} are not all bag {k} "
                              f"({summary['bag']}); the dataset's bag_id and meta.json disagree")
-        path = _bag_path(summary, pcfg, out)
+        path = _bag_path(summary, [*cfg.inputs, *pcfg.inputs], out)
         spec = _spec(roads[int(summary["road_id"])], summary, out)
         plan = plan_bag(path, pcfg, [spec], _bad_frames(summary, out))
         if len(plan) != n:
