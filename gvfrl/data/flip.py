@@ -20,7 +20,7 @@ from tensordict import TensorDictBase
 __all__ = ["NEGATED_KEYS", "STEER_KEYS", "MIRRORED_KEYS", "flip_", "flip_tensors_"]
 
 #: keys whose every component changes sign under the mirror.
-NEGATED_KEYS: tuple[str, ...] = ("alpha", "beta", "cumulant", "lowdim")
+NEGATED_KEYS: tuple[str, ...] = ("alpha", "beta", "beta_ahead", "cumulant", "lowdim")
 #: keys whose first component (steering) changes sign.
 STEER_KEYS: tuple[str, ...] = ("action", "last_action")
 #: image keys mirrored left-right (last dimension = image width).
