@@ -76,11 +76,32 @@ def bags(tmp_path_factory):
     return d / "bags"
 
 
-def test_processed_beta_ahead_matches_the_simulators_pose(bags, tmp_path):
-    td, meta = _process(bags, tmp_path / "ds", beta_ahead_m=0.5)
+@pytest.fixture(scope="module")
+def direct(bags):
+    """The bags processed with beta_ahead_m = 0.5 m."""
+    out = bags.parent / "direct"
+    _process(bags, out, beta_ahead_m=0.5)
+    return out
+
+
+@pytest.fixture(scope="module")
+def plain(bags):
+    """The bags processed without extra labels (copied by the tests that change it)."""
+    out = bags.parent / "plain"
+    _process(bags, out)
+    return out
+
+
+def _copy(ds, tmp_path):
+    shutil.copytree(ds, tmp_path / "ds")
+    return tmp_path / "ds"
+
+
+def test_processed_beta_ahead_matches_the_simulators_pose(bags, direct):
+    td, meta = open_dataset(direct)
     assert "beta_ahead" in meta["keys"] and meta["config"]["beta_ahead_m"] == 0.5
     spec = meta["roads"][0]
-    road = Road(load_waypoints(tmp_path / "ds" / spec["waypoints"]), spec["half_width"])
+    road = Road(load_waypoints(direct / spec["waypoints"]), spec["half_width"])
     for b in meta["bags"]:
         tr = dict(np.load(bags / f"{b['bag']}.truth.npz"))
         m = td["bag_id"].numpy() == b["bag_id"]
@@ -96,54 +117,54 @@ def test_processed_beta_ahead_matches_the_simulators_pose(bags, tmp_path):
         assert diff == pytest.approx((0.5 if b["direction"] == "forward" else -0.5) / radius, abs=0.05), b["bag"]
 
 
-def test_relabel_gives_the_processors_column_exactly(bags, tmp_path):
-    direct, _ = _process(bags, tmp_path / "direct", beta_ahead_m=0.5)
-    plain, meta0 = _process(bags, tmp_path / "plain")
-    assert "beta_ahead" not in plain.keys()
-    before = {k: plain[k].numpy().copy() for k in ("alpha", "beta", "stamp", "pixels")}
-    meta = relabel_dataset(ProcessConfig(out=str(tmp_path / "plain"), relabel=True, beta_ahead_m=0.5,
-                                         progress=False), verbose=False)
-    td, meta2 = open_dataset(tmp_path / "plain")
-    np.testing.assert_array_equal(td["beta_ahead"].numpy(), direct["beta_ahead"].numpy())
+def test_relabel_gives_the_processors_column_exactly(direct, plain, tmp_path):
+    ds = _copy(plain, tmp_path)
+    td0, meta0 = open_dataset(ds)
+    assert "beta_ahead" not in td0.keys()
+    before = {k: td0[k].numpy().copy() for k in ("alpha", "beta", "stamp", "pixels")}
+    meta = relabel_dataset(ProcessConfig(out=str(ds), relabel=True, beta_ahead_m=0.5, progress=False), verbose=False)
+    td, meta2 = open_dataset(ds)
+    np.testing.assert_array_equal(td["beta_ahead"].numpy(), open_dataset(direct)[0]["beta_ahead"].numpy())
     for k, v in before.items():
         np.testing.assert_array_equal(td[k].numpy(), v)
     assert meta2 == meta and meta2["config"]["beta_ahead_m"] == 0.5 and meta2["keys"][-1] == "beta_ahead"
     assert meta2["bags"] == meta0["bags"]
 
 
-def test_relabel_refuses_what_its_bags_do_not_give_back(bags, tmp_path):
-    _process(bags, tmp_path / "ds")
-    cfg = ProcessConfig(out=str(tmp_path / "ds"), relabel=True, beta_ahead_m=0.5, progress=False)
+def test_relabel_refuses_what_its_bags_do_not_give_back(plain, tmp_path):
+    ds = _copy(plain, tmp_path)
+    cfg = ProcessConfig(out=str(ds), relabel=True, beta_ahead_m=0.5, progress=False)
     with pytest.raises(ValueError, match="beta_ahead_m"):
-        relabel_dataset(ProcessConfig(out=str(tmp_path / "ds"), relabel=True, progress=False))
-    alpha = np.memmap(tmp_path / "ds" / "data" / "alpha.memmap", dtype=np.float32, mode="r+")
+        relabel_dataset(ProcessConfig(out=str(ds), relabel=True, progress=False))
+    alpha = np.memmap(ds / "data" / "alpha.memmap", dtype=np.float32, mode="r+")
     alpha[3] += 0.25  # a dataset that is not what its bags give
     alpha.flush()
     del alpha
     with pytest.raises(ValueError, match=r"another 'alpha' at its row 3"):
         relabel_dataset(cfg, verbose=False)
-    td, _ = open_dataset(tmp_path / "ds")
+    td, _ = open_dataset(ds)
     assert "beta_ahead" not in td.keys()  # nothing written
 
 
-def test_relabel_finds_moved_bags_through_inputs(bags, tmp_path):
-    moved = tmp_path / "moved"
-    shutil.copytree(bags, moved)
-    _process(moved, tmp_path / "ds")
-    shutil.rmtree(tmp_path / "moved")
-    cfg = ProcessConfig(out=str(tmp_path / "ds"), relabel=True, beta_ahead_m=0.5, progress=False)
+def test_relabel_finds_moved_bags_through_inputs(bags, plain, tmp_path):
+    ds = _copy(plain, tmp_path)
+    meta = json.loads((ds / "meta.json").read_text())
+    for b in meta["bags"]:  # as if the bags had been moved since
+        b["path"] = str(tmp_path / "gone" / f"{b['bag']}.bag")
+    meta["config"]["inputs"] = [str(tmp_path / "gone")]
+    (ds / "meta.json").write_text(json.dumps(meta))
+    cfg = ProcessConfig(out=str(ds), relabel=True, beta_ahead_m=0.5, progress=False, inputs=[str(tmp_path / "gone")])
     with pytest.raises(FileNotFoundError, match="inputs=\\[<folder holding the bags>\\]"):
         relabel_dataset(cfg, verbose=False)
     cfg.inputs = [str(bags)]
     relabel_dataset(cfg, verbose=False)
-    assert "beta_ahead" in open_dataset(tmp_path / "ds")[0].keys()
+    assert "beta_ahead" in open_dataset(ds)[0].keys()
 
 
-def test_an_interrupted_relabel_is_refused_with_the_command(bags, tmp_path):
-    _process(bags, tmp_path / "ds", beta_ahead_m=0.5)
-    meta_file = tmp_path / "ds" / "meta.json"
-    meta = json.loads(meta_file.read_text())
+def test_an_interrupted_relabel_is_refused_with_the_command(direct, tmp_path):
+    ds = _copy(direct, tmp_path)
+    meta = json.loads((ds / "meta.json").read_text())
     meta["keys"].remove("beta_ahead")  # the state between the data's and the dataset's meta.json
-    meta_file.write_text(json.dumps(meta))
+    (ds / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetError, match="relabel=true"):
-        open_dataset(tmp_path / "ds")
+        open_dataset(ds)
