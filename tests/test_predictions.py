@@ -272,3 +272,16 @@ def test_unknown_road_or_lap_is_refused(tmp_path):
     cfg = _compose([f"predictor={tmp_path / 'predictor.pt'}", "plot_laps=[oval_up]"])
     with pytest.raises(ValueError, match=r"plot_laps: \['oval_up'\] not among the laps"):
         evaluate_predictions(cfg, tmp_path / "out")
+
+
+def test_a_predictor_of_other_cumulants_is_sent_to_the_readability_instrument(tmp_path):
+    """The closed-loop truth is of alpha and beta: a beta_ahead predictor is refused with the
+    command that scores it, before any lap is driven."""
+    from gvfrl.evaluation.predictions import evaluate_predictions
+    _tiny_predictor(tmp_path / "predictor.pt")
+    st = torch.load(tmp_path / "predictor.pt", weights_only=False)
+    torch.save({**st, "cumulants": ["alpha", "beta_ahead"]}, tmp_path / "ahead.pt")
+    cfg = _compose([f"predictor={tmp_path / 'ahead.pt'}", "progress=false"])
+    with pytest.raises(ValueError, match=r"gvfrl.readability fractions=\[\] cumulants=\[alpha,beta_ahead\]"):
+        evaluate_predictions(cfg, tmp_path / "out")
+    assert not (tmp_path / "out" / "metrics.json").exists()
