@@ -6,3 +6,6 @@ defaults:
   - bcq_schema
   - _self_
 name: lowdim_bcq
+# the two labels of the state: [alpha, beta] (the appendix) or [alpha, beta_ahead] (a dataset
+# processed or relabelled with beta_ahead_m; closed loop computes it at the dataset's distance)
+lowdim_keys: [alpha, beta]

@@ -49,6 +49,18 @@ def save_predictor(path: Path, trainer) -> Path:
     return save_atomic({"state_dict": trainer.predictor.state_dict(), **predictor_spec(trainer)}, path)
 
 
+def dataset_beta_ahead_m(path) -> float:
+    """The distance (m) of the ``beta_ahead`` label of the processed dataset at ``path`` (its
+    meta.json's ``config.beta_ahead_m``): the value the oracle's closed loop must use."""
+    import json
+    meta = json.loads((Path(path) / "meta.json").read_text())
+    d = float(meta.get("config", {}).get("beta_ahead_m", 0.0))
+    if not d > 0:
+        raise ValueError(f"dataset {path}: no beta_ahead label (meta.json config.beta_ahead_m = {d}); add it with "
+                         f"`python -m gvfrl.process out={path} relabel=true beta_ahead_m=<m>`")
+    return d
+
+
 def make_bcq_trainer(cfg, dataset, out_dir: Path, gvf_trainer=None):
     """BCQ of ``algo.bcq``: on psi of the trained predictor (GVF-BCQ, ``gvf_trainer`` given), on
     the true low-dimensional state (``algo=lowdim_bcq``, the oracle) or on pixels (E2E-BCQ).
@@ -60,11 +72,13 @@ def make_bcq_trainer(cfg, dataset, out_dir: Path, gvf_trainer=None):
         raise ValueError(f"algo.bcq.frame_lags = {list(bcfg.frame_lags)}: only E2E-BCQ's BCQ reads images; "
                          f"{cfg.algo.name}'s BCQ reads a state vector (GVF-BCQ's frames: algo.gvf.frame_lags)")
     if cfg.algo.name == "lowdim_bcq":
+        keys = [str(k) for k in cfg.algo.get("lowdim_keys", ["alpha", "beta"])]
         sampler = LowDimTable(dataset, flip=bcfg.flip, generator=torch.Generator().manual_seed(cfg.seed),
-                              progress=cfg.progress)
+                              progress=cfg.progress, lowdim_keys=keys)
         trainer = BCQTrainer(bcfg, sampler, sampler.state_dim, out_dir=out_dir, state_key=sampler.state_key,
                              **runtime_options(cfg))
-        spec = {"image_hw": [int(v) for v in dataset.get("pixels").shape[-2:]], "state": sampler.state_key}
+        spec = {"image_hw": [int(v) for v in dataset.get("pixels").shape[-2:]], "state": sampler.state_key,
+                "lowdim_keys": keys, "beta_ahead_m": dataset_beta_ahead_m(cfg.dataset) if "beta_ahead" in keys else 0.0}
     elif gvf_trainer is not None:  # the psi table lives where the predictor was trained
         predictor = gvf_trainer.predictor
         gen = torch.Generator(device=next(predictor.parameters()).device).manual_seed(cfg.seed)

@@ -143,7 +143,7 @@ class StateTable:
 
     def __init__(self, dataset, representation, *, state_key: str, with_lowdim: bool = False,
                  flip: bool = True, chunk: int = 1024, generator: torch.Generator | None = None,
-                 progress: bool = True, frame_lags=ONE_FRAME):
+                 progress: bool = True, frame_lags=ONE_FRAME, lowdim_keys=("alpha", "beta")):
         self.data = DatasetTransitions(dataset, flip=flip, frame_lags=frame_lags)
         self.flip = flip
         self.state_key = state_key
@@ -151,7 +151,7 @@ class StateTable:
         param = next(representation.parameters(), None)
         self.device = param.device if param is not None else torch.device("cpu")
         representation.eval()
-        lowdim = (torch.stack([self.data.column("alpha"), self.data.column("beta")], -1).float()
+        lowdim = (torch.stack([self.data.column(k) for k in lowdim_keys], -1).float()
                   if with_lowdim else None)
         # a representation that reads no image (the oracle's) gets its rows from the columns:
         # no image is gathered or mirrored for it
@@ -172,7 +172,7 @@ class StateTable:
                         low = {"speed": self.data.column("speed")[r].float().unsqueeze(-1),
                                "last_action": self.data.column("last_action")[r].float()}
                         td = TensorDict(flip_tensors_(low) if f else low, [len(r)])  # a dict: new tensors
-                    if lowdim is not None:  # the flip negates alpha and beta (gvfrl.data.flip)
+                    if lowdim is not None:  # the flip negates alpha, beta, beta_ahead (gvfrl.data.flip)
                         td.set("lowdim", -lowdim[r] if f else lowdim[r])
                     out.append(representation(td.to(self.device)).get(state_key))
                 states.append(torch.cat(out))
@@ -223,12 +223,19 @@ class PsiTable(StateTable):
 class LowDimTable(StateTable):
     """The oracle's state [alpha_t, beta_t, last steer, last speed, speed] of every dataset row
     and of its mirror image, from the dataset's labels (``algo=lowdim_bcq``; state key
-    ``lowdim_state``, :func:`gvfrl.modules.networks.make_lowdim_state`)."""
+    ``lowdim_state``, :func:`gvfrl.modules.networks.make_lowdim_state`); ``lowdim_keys`` the two
+    label fields (``[alpha, beta_ahead]``: the road angle ahead instead of beta)."""
 
     def __init__(self, dataset, *, flip: bool = True, chunk: int = 4096,
-                 generator: torch.Generator | None = None, progress: bool = True):
+                 generator: torch.Generator | None = None, progress: bool = True,
+                 lowdim_keys=("alpha", "beta")):
+        from ..data.flip import NEGATED_KEYS
+        keys = [str(k) for k in lowdim_keys]
+        if len(keys) != 2 or any(k not in NEGATED_KEYS or k not in dataset.keys() for k in keys):
+            raise ValueError(f"algo.lowdim_keys = {keys}: need two label fields of the dataset that the "
+                             f"mirror negates (alpha, beta, beta_ahead); the dataset has {sorted(dataset.keys())}")
         super().__init__(dataset, make_lowdim_state(), state_key=LOWDIM_STATE_KEY, with_lowdim=True,
-                         flip=flip, chunk=chunk, generator=generator, progress=progress)
+                         flip=flip, chunk=chunk, generator=generator, progress=progress, lowdim_keys=keys)
 
 
 class ImageTransitions:
@@ -427,5 +434,7 @@ def load_policy(path, num_samples: int | None = None):
         pol = TensorDictSequential(PredictiveRepresentation(predictor, frozen=True), pol)
     elif lowdim:  # reads ``lowdim`` = [alpha, beta] (the evaluator supplies it: truth or localization)
         pol = TensorDictSequential(make_lowdim_state(), pol)
+        pol.lowdim_keys = tuple(spec.get("lowdim_keys", ("alpha", "beta")))
+        pol.beta_ahead_m = float(spec.get("beta_ahead_m", 0.0))  # the distance of its beta_ahead (m)
     pol.frame_lags = frame_lags  # the frames its ``pixels`` stack (closed loop: a FrameStack)
     return pol.eval()

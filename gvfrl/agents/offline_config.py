@@ -45,6 +45,9 @@ class BCQAlgoConfig:
     gvf: GVFSection = field(default_factory=GVFSection)
     bcq: BCQSection = field(default_factory=BCQSection)
     policy_samples: int = 10  # candidates at deployment (reference code: 100)
+    # the oracle's (algo=lowdim_bcq) two label fields of its state [l0, l1, last action, speed]:
+    # the appendix's [alpha, beta], or [alpha, beta_ahead] on a dataset with that label
+    lowdim_keys: list = field(default_factory=lambda: ["alpha", "beta"])
 
 
 def register_configs(cs) -> None:

@@ -265,8 +265,14 @@ class LowDimSource:
     ``noise`` (:func:`localization_from_config`) returns, on the road in the driving direction
     (as the MPC sees the road)."""
 
-    def __init__(self, noise=None):
-        self.noise, self.road = noise, None
+    def __init__(self, noise=None, keys=("alpha", "beta"), beta_ahead_m: float = 0.0):
+        keys = tuple(str(k) for k in keys)
+        bad = [k for k in keys if k not in ("alpha", "beta", "beta_ahead")]
+        if bad or len(keys) != 2:
+            raise ValueError(f"lowdim keys {list(keys)}: two of alpha, beta, beta_ahead")
+        if "beta_ahead" in keys and not beta_ahead_m > 0:
+            raise ValueError(f"lowdim keys {list(keys)}: beta_ahead needs its distance (> 0 m), got {beta_ahead_m}")
+        self.noise, self.road, self.keys, self.beta_ahead_m = noise, None, keys, float(beta_ahead_m)
 
     def reset(self, env) -> None:
         self.road = env.road
@@ -274,13 +280,21 @@ class LowDimSource:
             self.noise.reset()
 
     def __call__(self, info: dict, obs: dict | None = None) -> np.ndarray:
-        if self.noise is None:
+        if self.noise is None and self.keys == ("alpha", "beta"):
             return np.array([info["alpha"], info["beta"]], np.float32)
         if self.road is None:
             raise RuntimeError("LowDimSource called before reset(env)")
-        pose = self.noise(np.asarray(info["pose"], np.float64))
-        q = self.road.query(pose[None, :2], pose[None, 2])
-        return np.array([q.alpha[0], q.beta[0]], np.float32)
+        if self.noise is None:
+            pose = np.asarray(info["pose"], np.float64)
+            labels = {"alpha": info["alpha"], "beta": info["beta"], "s": info["s"]}
+        else:
+            pose = self.noise(np.asarray(info["pose"], np.float64))
+            q = self.road.query(pose[None, :2], pose[None, 2])
+            labels = {"alpha": q.alpha[0], "beta": q.beta[0], "s": q.s[0]}
+        if "beta_ahead" in self.keys:
+            from ..bags.labels import beta_ahead
+            labels["beta_ahead"] = beta_ahead(self.road, [labels["s"]], [pose[2]], self.beta_ahead_m)[0]
+        return np.array([labels[k] for k in self.keys], np.float32)
 
 
 class PredictedLowDim:
@@ -289,14 +303,15 @@ class PredictedLowDim:
     (``policy.lowdim_predictor``), to tell how accurate gamma-0 predictions must be for it.
     The predictor's frames (``frame_lags``) are stacked since the run's reset."""
 
-    def __init__(self, predictor):
+    def __init__(self, predictor, keys=("alpha", "beta")):
         from ..data.frames import FrameStack
         names = predictor.names()
-        missing = [n for n in ("alpha@0", "beta@0") if n not in names]
+        want = [f"{k}@0" for k in keys]  # the oracle's two labels, predicted at gamma 0
+        missing = [n for n in want if n not in names]
         if missing:
             raise ValueError(f"policy.lowdim_predictor: {predictor.path} has no {missing} "
-                             f"(its predictions: {names}); it needs gamma 0")
-        self.predictor, self.cols = predictor, [names.index("alpha@0"), names.index("beta@0")]
+                             f"(its predictions: {names}); it needs gamma 0 of the oracle's labels")
+        self.predictor, self.cols = predictor, [names.index(n) for n in want]
         self.frames = FrameStack(predictor.frame_lags)
 
     def reset(self, env) -> None:
@@ -478,10 +493,12 @@ def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
                 raise ValueError("policy.lowdim_predictor and policy.localization.enabled=true both set the "
                                  "oracle's alpha and beta: choose one")
             from .predictions import load_predictor
-            lowdim = PredictedLowDim(load_predictor(predictor, device))
+            keys = tuple(getattr(module, "lowdim_keys", ("alpha", "beta")))
+            lowdim = PredictedLowDim(load_predictor(predictor, device), keys)
         else:
             noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
-            lowdim = LowDimSource(noise)
+            lowdim = LowDimSource(noise, getattr(module, "lowdim_keys", ("alpha", "beta")),
+                                  getattr(module, "beta_ahead_m", 0.0))
     elif get_opt(pcfg, "lowdim_predictor"):
         raise ValueError(f"policy.lowdim_predictor: the policy at {pcfg.path} does not read lowdim "
                          "(only the oracle, algo=lowdim_bcq, does)")
