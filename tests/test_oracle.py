@@ -183,3 +183,38 @@ def test_pipeline_trains_the_oracle_with_the_bcq_budget_of_gvf_bcq(tmp_path):
     jobs = pipeline._evaluations(cfg, tmp_path)
     assert [(m, s) for m, s, _ in jobs if m == "lowdim_bcq"] == [("lowdim_bcq", 0), ("lowdim_bcq", 1)]
     assert pipeline.TRAIN_DIRS["lowdim_bcq"] == "train_lowdim"
+
+
+def test_an_oracle_on_beta_ahead_reads_that_column_and_its_mirror(dataset):
+    """algo.lowdim_keys=[alpha, beta_ahead]: the table's second entry is the dataset's
+    beta_ahead (negated on mirrored rows), not beta; a field the mirror does not negate or the
+    dataset lacks is refused."""
+    ds = dataset.clone()
+    ds.set("beta_ahead", torch.linspace(-1.0, 1.0, 80))
+    table = LowDimTable(ds, progress=False, lowdim_keys=["alpha", "beta_ahead"])
+    rows = torch.tensor([0, 40, 79])
+    torch.testing.assert_close(table.states[2 * rows][:, 1], ds["beta_ahead"][rows])
+    torch.testing.assert_close(table.states[2 * rows + 1][:, 1], -ds["beta_ahead"][rows])
+    torch.testing.assert_close(table.states[2 * rows][:, 0], ds["alpha"][rows])
+    with pytest.raises(ValueError, match="lowdim_keys"):
+        LowDimTable(dataset, progress=False, lowdim_keys=["alpha", "beta_ahead"])  # not in this dataset
+    with pytest.raises(ValueError, match="lowdim_keys"):
+        LowDimTable(ds, progress=False, lowdim_keys=["alpha", "speed"])
+
+
+def test_lowdim_source_computes_beta_ahead_in_closed_loop():
+    """On the circle (R = 1.6 m), on the centre line facing along it: beta_ahead at 0.5 m is
+    0.5 / 1.6 rad to the inside of the turn (left CCW, right CW); a localized pose shifts it
+    the same way it shifts the query."""
+    from gvfrl.envs.jackal import JackalLaneEnv
+    from gvfrl.evaluation.policies import LowDimSource
+    for direction, sign in (("ccw", 1.0), ("cw", -1.0)):
+        env = JackalLaneEnv(road="circle", direction=direction, start_s=1.0, start_offset=0.0, start_heading=0.0)
+        _, info = env.reset(seed=0)
+        src = LowDimSource(keys=("alpha", "beta_ahead"), beta_ahead_m=0.5)
+        src.reset(env)
+        got = src(info)
+        assert got[0] == pytest.approx(info["alpha"], abs=1e-6)
+        assert got[1] == pytest.approx(sign * 0.5 / 1.6, abs=0.01), direction
+    with pytest.raises(ValueError, match="distance"):
+        LowDimSource(keys=("alpha", "beta_ahead"))
