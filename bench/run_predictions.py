@@ -49,7 +49,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--seed", type=int, default=0, help="the evaluation's seed (the training seed in the pipeline)")
     ap.add_argument("--experiment", default="results_frames")
-    ap.add_argument("--ahead", type=float, default=0.5, help="beta_ahead's distance (m)")
+    ap.add_argument("--ahead", type=float, default=None,
+                    help="beta_ahead's distance (m) of the truth; default: the predictor's own")
     ap.add_argument("--tail-s", type=float, default=3.0)
     ap.add_argument("--trace", default=None)
     ap.add_argument("--csv", default=None)
@@ -73,6 +74,7 @@ def main() -> None:
     policy = make_policy(cfg, env, seed=seed + 1)
     pred = load_predictor(args.policy)
     names = pred.names()
+    ahead = args.ahead if args.ahead is not None else (pred.beta_ahead_m or 0.5)
     zero = {c: names.index(f"{c}@0") for c in pred.cumulants}
     obs, info = env.reset(seed=seed)
     policy.reset(env)
@@ -87,7 +89,7 @@ def main() -> None:
         obs, _, terminated, _, info = env.step(_clip_action(cmd, spec.max_speed, spec.name))
         yaw = float(info["pose"][2])
         truth = {"alpha": info["alpha"], "beta": info["beta"],
-                 "beta_ahead": float(beta_ahead(road, [info["s"]], [yaw], args.ahead)[0])}
+                 "beta_ahead": float(beta_ahead(road, [info["s"]], [yaw], ahead)[0])}
         rows.append({"t": (k + 1) * env.dt, "steer": cmd[0], **{f"{c}_true": truth[c] for c in truth},
                      **{f"{c}@0": float(phi[j]) for c, j in zero.items()}})
         if terminated:

@@ -168,3 +168,28 @@ def test_an_interrupted_relabel_is_refused_with_the_command(direct, tmp_path):
     (ds / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetError, match="relabel=true"):
         open_dataset(ds)
+
+
+def test_relabel_at_another_distance_replaces_the_column_and_its_distance(direct, bags, tmp_path, monkeypatch):
+    """A second relabel (0.3 m on a 0.5 m dataset) gives the processor's 0.3 m column and
+    records 0.3; a relabel back to 0.5 m stopped after its first meta write (the new column may
+    already be in place) leaves a dataset that is refused, never one listing the wrong distance."""
+    ds = _copy(direct, tmp_path)
+    relabel_dataset(ProcessConfig(out=str(ds), relabel=True, beta_ahead_m=0.3, progress=False), verbose=False)
+    td, meta = open_dataset(ds)
+    assert meta["config"]["beta_ahead_m"] == 0.3 and meta["keys"].count("beta_ahead") == 1
+    ref, _ = _process(bags, tmp_path / "ref03", beta_ahead_m=0.3)
+    np.testing.assert_array_equal(td["beta_ahead"].numpy(), ref["beta_ahead"].numpy())
+    import gvfrl.bags.relabel as rl
+    real, calls = rl._write_json, []
+
+    def first_only(path, content):
+        calls.append(path)
+        if len(calls) > 1:
+            raise KeyboardInterrupt  # the process stops here
+        real(path, content)
+    monkeypatch.setattr(rl, "_write_json", first_only)
+    with pytest.raises(KeyboardInterrupt):
+        relabel_dataset(ProcessConfig(out=str(ds), relabel=True, beta_ahead_m=0.5, progress=False), verbose=False)
+    with pytest.raises(DatasetError, match="relabel=true"):
+        open_dataset(ds)

@@ -204,8 +204,8 @@ def test_an_oracle_on_beta_ahead_reads_that_column_and_its_mirror(dataset):
 
 def test_lowdim_source_computes_beta_ahead_in_closed_loop():
     """On the circle (R = 1.6 m), on the centre line facing along it: beta_ahead at 0.5 m is
-    0.5 / 1.6 rad to the inside of the turn (left CCW, right CW); a localized pose shifts it
-    the same way it shifts the query."""
+    0.5 / 1.6 rad to the inside of the turn (left CCW, right CW); with a localization, both
+    labels come from the localized pose."""
     from gvfrl.envs.jackal import JackalLaneEnv
     from gvfrl.evaluation.policies import LowDimSource
     for direction, sign in (("ccw", 1.0), ("cw", -1.0)):
@@ -216,5 +216,13 @@ def test_lowdim_source_computes_beta_ahead_in_closed_loop():
         got = src(info)
         assert got[0] == pytest.approx(info["alpha"], abs=1e-6)
         assert got[1] == pytest.approx(sign * 0.5 / 1.6, abs=0.01), direction
+    shifted = LowDimSource(_ShiftLeft(), keys=("alpha", "beta_ahead"), beta_ahead_m=0.5)
+    shifted.reset(env)  # the CW circle: the localized pose's own projection and yaw
+    pose = _ShiftLeft()(info["pose"])
+    q = env.road.query(pose[None, :2], pose[None, 2])
+    from gvfrl.bags.labels import beta_ahead
+    want = [q.alpha[0], beta_ahead(env.road, q.s, [pose[2]], 0.5)[0]]
+    np.testing.assert_allclose(shifted(info), want, rtol=1e-6, atol=1e-7)
+    assert abs(want[0] - info["alpha"]) > 0.01  # the shift is seen
     with pytest.raises(ValueError, match="distance"):
         LowDimSource(keys=("alpha", "beta_ahead"))

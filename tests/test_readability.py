@@ -302,3 +302,23 @@ def test_gvf_predictor_is_scored_on_the_same_rows(tmp_path):
     want = np.corrcoef(phi[m, 2], y[held, j][m])[0, 1]  # phi: [alpha@0, alpha@0.5, beta@0, beta@0.5]
     got = next(r for r in gvf if r["target"] == "beta@0" and r["road"] == "all")
     assert float(got["corr"]) == pytest.approx(want, abs=1e-4) and int(got["n"]) == int(m.sum())
+
+
+def test_cumulants_must_match_the_predictor_and_the_flip(tmp_path):
+    """A beta_ahead predictor scored with the default cumulants is refused (its beta_ahead
+    would be left out silently); a target the mirror does not negate is refused with flip=true."""
+    from omegaconf import OmegaConf
+
+    from gvfrl.evaluation import readability_run
+    from gvfrl.evaluation.readability_config import ReadabilityConfig, check_readability_config
+    from gvfrl.modules.networks import make_gvf_predictor
+    net = make_gvf_predictor(24, 48, 2, light=True)
+    torch.save({"state_dict": net.state_dict(), "n_phi": 2, "light": True, "gammas": [0.0],
+                "cumulants": ["alpha", "beta_ahead"], "image_hw": [24, 48]}, tmp_path / "p.pt")
+    cfg = OmegaConf.structured(ReadabilityConfig(dataset="unused", fractions=[], gvf_predictor=str(tmp_path / "p.pt"),
+                                                 plots=False, progress=False))
+    with pytest.raises(ValueError, match=r"cumulants=\[alpha,beta_ahead\]"):
+        readability_run._score_gvf(cfg, [], ["alpha@0", "beta@0"])
+    with pytest.raises(ValueError, match="flip=true negates"):
+        check_readability_config(OmegaConf.structured(ReadabilityConfig(dataset="d", cumulants=["alpha", "speed"])))
+    check_readability_config(OmegaConf.structured(ReadabilityConfig(dataset="d", cumulants=["alpha", "speed"], flip=False)))

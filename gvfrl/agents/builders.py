@@ -30,17 +30,22 @@ def make_gvf_trainer(cfg, dataset, out_dir: Path):
     gcfg = gvf_train_config(cfg.algo.gvf, cfg.seed)
     gcfg = dataclasses.replace(gcfg, image_hw=tuple(int(v) for v in dataset.get("pixels").shape[-2:]))
     replay = cfg.get("replay") or {}
-    return GVFTrainer.offline(gcfg, dataset, out_dir=out_dir, replay_storage=replay.get("storage", "auto"),
-                              replay_max_fraction=replay.get("max_fraction", 0.8), **runtime_options(cfg))
+    trainer = GVFTrainer.offline(gcfg, dataset, out_dir=out_dir, replay_storage=replay.get("storage", "auto"),
+                                 replay_max_fraction=replay.get("max_fraction", 0.8), **runtime_options(cfg))
+    # the distance of a beta_ahead cumulant travels with the predictor (predictor_spec)
+    trainer.beta_ahead_m = dataset_beta_ahead_m(cfg.dataset) if "beta_ahead" in gcfg.cumulants else 0.0
+    return trainer
 
 
 def predictor_spec(trainer) -> dict:
     """What rebuilds a trained predictor: prediction count (the psi width is it + 3), size,
-    discounts, cumulants, image size; derived once, from the trainer's config."""
+    discounts, cumulants (and a beta_ahead cumulant's distance, m), image size; derived once,
+    from the trainer's config."""
     c = trainer.config
     return {"n_phi": len(c.cumulants) * len(c.gammas), "light": bool(c.light), "gammas": list(c.gammas),
             "cumulants": list(c.cumulants), "image_hw": list(c.image_hw),
-            "frame_lags": [int(v) for v in c.frame_lags]}
+            "frame_lags": [int(v) for v in c.frame_lags],
+            "beta_ahead_m": float(getattr(trainer, "beta_ahead_m", 0.0))}
 
 
 def save_predictor(path: Path, trainer) -> Path:

@@ -8,7 +8,8 @@ its own ``waypoints/`` copies), checks that each bag gives back its stored rows 
 every bag has been checked; the column file is written first and then the two meta files,
 each replaced atomically, so an interrupted relabel leaves the dataset as it was or, between
 the two meta files, refused by :func:`gvfrl.data.dataset.open_dataset` with the command that
-completes it.
+completes it; a label already there (another distance) is unlisted from meta.json first, so
+that no interruption leaves it listed under the old distance.
 """
 
 from __future__ import annotations
@@ -91,6 +92,8 @@ def _write_json(path: Path, content: dict) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".tmp-")
     with os.fdopen(fd, "w") as f:
         json.dump(content, f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
@@ -146,6 +149,10 @@ def relabel_dataset(cfg: ProcessConfig, verbose: bool = True) -> dict:
     if start != len(bag_id):
         raise ValueError(f"relabel: {out}: meta.json's bags hold {start} rows, the data {len(bag_id)}")
     data = out / "data"
+    if any(k in meta["keys"] for k in keys):  # a label replaced: unlist it first, so that an
+        # interruption below leaves a dataset open_dataset refuses, not one with a wrong distance
+        _write_json(out / "meta.json", {**meta, "keys": [k for k in meta["keys"] if k not in keys],
+                                        "config": {**meta.get("config", {}), "beta_ahead_m": 0.0}})
     with tempfile.TemporaryDirectory(dir=out, prefix=".relabel-") as tmp:
         new = TensorDict({k: torch.from_numpy(v) for k, v in column.items()}, batch_size=[len(bag_id)])
         new.memmap(prefix=tmp)

@@ -494,7 +494,12 @@ def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
                                  "oracle's alpha and beta: choose one")
             from .predictions import load_predictor
             keys = tuple(getattr(module, "lowdim_keys", ("alpha", "beta")))
-            lowdim = PredictedLowDim(load_predictor(predictor, device), keys)
+            loaded = load_predictor(predictor, device)
+            want, got = float(getattr(module, "beta_ahead_m", 0.0)), loaded.beta_ahead_m
+            if "beta_ahead" in keys and got is not None and abs(want - got) > 1e-9:
+                raise ValueError(f"policy.lowdim_predictor: {predictor} predicts beta_ahead at {got} m, the oracle "
+                                 f"{pcfg.path} was trained on it at {want} m")
+            lowdim = PredictedLowDim(loaded, keys)
         else:
             noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
             lowdim = LowDimSource(noise, getattr(module, "lowdim_keys", ("alpha", "beta")),

@@ -69,6 +69,7 @@ class LoadedPredictor:
     path: str
     frame_lags: tuple = (0,)
     cumulants: tuple = CUMULANT_NAMES
+    beta_ahead_m: float | None = None  # the distance (m) of a beta_ahead cumulant (None: not recorded)
 
     def names(self) -> list[str]:
         """Prediction names in phi order, e.g. ``alpha@0.9`` (GVFLoss.gvf_names)."""
@@ -115,7 +116,8 @@ def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
         module = make_gvf_predictor(int(h), int(w), n_phi, light=bool(spec.get("light", False)),
                                     in_channels=len(frame_lags))
     module.load_state_dict(weights)
-    return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path), frame_lags, cumulants)
+    return LoadedPredictor(module.to(device).eval(), gammas, n_phi, str(path), frame_lags, cumulants,
+                           None if spec.get("beta_ahead_m") is None else float(spec["beta_ahead_m"]))
 
 
 def road_group(env) -> str:

@@ -127,6 +127,10 @@ def check_readability_config(cfg) -> None:
     cums = [str(c) for c in cfg.cumulants]
     if not cums or len(set(cums)) != len(cums):
         bad("cumulants", "need distinct dataset field names, e.g. [alpha, beta]")
+    from ..data.flip import NEGATED_KEYS
+    if cfg.flip and any(c not in NEGATED_KEYS for c in cums):
+        bad("cumulants", f"flip=true negates every target under the mirror: cumulants must be among "
+            f"{[k for k in NEGATED_KEYS if k not in ('cumulant', 'lowdim')]} (or flip=false)")
     if cfg.world == "torcs" and cums != ["alpha", "beta"]:
         bad("cumulants", "world=torcs records alpha and beta only: cumulants=[alpha,beta]")
     if not list(cfg.gammas) or any(not 0.0 <= float(g) < 1.0 for g in cfg.gammas):

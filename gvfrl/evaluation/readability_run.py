@@ -162,6 +162,16 @@ def _score_gvf(cfg, scored, names):
     """The GVF predictor's phi against the data's returns of the same names (alpha@g, beta@g)."""
     from .predictions import load_predictor, predict
     pred = load_predictor(cfg.gvf_predictor)
+    if [str(c) for c in cfg.cumulants] != list(pred.cumulants):
+        raise ValueError(f"readability.gvf_predictor = {cfg.gvf_predictor!r} predicts the cumulants "
+                         f"{list(pred.cumulants)}: score it with cumulants=[{','.join(pred.cumulants)}] "
+                         f"(readability.cumulants = {list(cfg.cumulants)})")
+    if "beta_ahead" in pred.cumulants and cfg.world == "jackal" and pred.beta_ahead_m is not None:
+        from ..agents.builders import dataset_beta_ahead_m
+        d = dataset_beta_ahead_m(cfg.dataset)
+        if abs(d - pred.beta_ahead_m) > 1e-9:
+            raise ValueError(f"readability.gvf_predictor = {cfg.gvf_predictor!r} predicts beta_ahead at "
+                             f"{pred.beta_ahead_m} m, the dataset {cfg.dataset} holds it at {d} m")
     phi_names = pred.names()
     common = [(k, names.index(n)) for k, n in enumerate(phi_names) if n in names]
     if not common:
