@@ -83,7 +83,12 @@ def _bag_path(summary: dict, inputs: list, where: Path) -> Path:
 
 
 def _spec(road: dict, summary: dict, where: Path) -> RoadSpec:
-    return RoadSpec(pattern=summary["bag"], waypoints=str(where / road["waypoints"]), name=road["name"],
+    """The bag's road as processed: its waypoint file where it still is (the dataset's copy is
+    rounded to 6 decimals, which a file of more digits would not reproduce exactly), else the
+    copy."""
+    src = road.get("source")
+    wp = src if src and Path(src).is_file() else str(where / road["waypoints"])
+    return RoadSpec(pattern=summary["bag"], waypoints=wp, name=road["name"],
                     crossing=bool(road["crossing"]), window=int(road["window"]),
                     half_width=float(road["half_width"]), direction=summary["direction"])
 
