@@ -123,7 +123,7 @@ def load_predictor(path, device: str = "cpu") -> LoadedPredictor:
 def road_group(env) -> str:
     """``train``, ``test`` or ``test-D`` (damaged markings) for the env's road."""
     spec = env.sim.world.spec
-    if spec.split == "train":
+    if spec.split in ("train", "train_extra"):
         return "train"
     return "test-D" if is_damaged(spec.name) else "test"
 

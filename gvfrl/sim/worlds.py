@@ -9,7 +9,10 @@ Schema (keys marked * are required)::
 
     name*: rectangle                  # must match the file name
     world*: jackal | torcs
-    split*: train | validation | test  # validation: for choices, never trained or reported on
+    split*: train | train_extra | validation | test
+                                      # validation: for choices, never trained or reported on;
+                                      # train_extra: training roads beyond the paper's six
+                                      # (generated: gvfrl.sim.road_gen), used only when named
     shape*: circle | spline | polygon # polygon: straight segments, sharp or rounded corners
     control_points: [[x, y], ...]     # m, spline/polygon; >= 3
     center: [x, y]                    # m, circle
@@ -135,8 +138,9 @@ class RoadSpec:
         return m.gaps > 0 or m.fade > 0 or m.distractors > 0
 
 
-#: the splits a world file may declare: training, validation (choices are made on it), test
-SPLITS = ("train", "validation", "test")
+#: the splits a world file may declare: training (the paper's roads, the default), extra training
+#: roads (collected on only when named), validation (choices are made on it), test
+SPLITS = ("train", "train_extra", "validation", "test")
 _REQUIRED = {"name", "world", "split", "shape", "lane_width", "surface"}
 _TOP_KEYS = set(RoadSpec.__dataclass_fields__) - {"path"}
 _MARK_KEYS = set(MarkingSpec.__dataclass_fields__)
