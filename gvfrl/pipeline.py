@@ -54,6 +54,9 @@ class PipelineConfig:
     # the random-walk controller of the bags and of the prediction check's laps (one value for
     # both: the check's states resemble the training data's)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    # process: > 0 also writes the label beta_ahead, the road angle this far ahead (m; not the
+    # appendix's; docs/bags.md "Extra labels"), for algo.gvf.cumulants=[alpha,beta_ahead]
+    beta_ahead_m: float = 0.0
     # train (overrides of conf/train.yaml, e.g. "algo.gvf.total_updates=4000")
     train_overrides: List[str] = field(default_factory=list)
     e2e_overrides: List[str] = field(default_factory=list)  # for algo=e2e_bcq
@@ -141,10 +144,16 @@ def _process(cfg, out: Path, bags: Path) -> Path:
     from .bags.build import build_dataset
     ds = out / "dataset"
     if (ds / "meta.json").exists():
+        have = float(json.loads((ds / "meta.json").read_text()).get("config", {}).get("beta_ahead_m", 0.0))
+        if cfg.beta_ahead_m > 0 and have != cfg.beta_ahead_m:
+            raise ValueError(f"pipeline.beta_ahead_m: the dataset {ds} was built with beta_ahead_m = {have}, "
+                             f"not {cfg.beta_ahead_m}; add the label without decoding an image: "
+                             f"`python -m gvfrl.process out={ds} relabel=true beta_ahead_m={cfg.beta_ahead_m}`")
         print(f"dataset already built in {ds}")
         return ds
     c = _compose("process", {"inputs": [bags.as_posix()], "out": ds, "roads_file": bags / "roads.yaml",
-                             "workers": cfg.workers, "progress": cfg.progress})
+                             "workers": cfg.workers, "progress": cfg.progress,
+                             "beta_ahead_m": cfg.beta_ahead_m})
     build_dataset(OmegaConf.to_object(c))
     return ds
 

@@ -290,3 +290,48 @@ def test_the_prediction_check_gets_the_trained_tau(tmp_path, monkeypatch):
     c = seen["cfg"]
     assert list(c.tau_std) == [0.2, 0.05] and list(c.tau_dims) == [0] and c.scale_cumulant is True
     assert c.seed == 1 and seen["out"] == tmp_path / "predictions" / "seed1"
+
+
+def test_results_skyline_is_results_frames_with_the_roads_label_and_gvf_of_section_9():
+    """+experiment=results_skyline: the same 2 h on eight roads, beta_ahead written by the
+    process stage, and the GVF's cumulants / target network; nothing else differs."""
+    from omegaconf import OmegaConf
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        new = compose("pipeline", overrides=["+experiment=results_skyline"])
+        old = compose("pipeline", overrides=["+experiment=results_frames"])
+        gn, go = (OmegaConf.to_container(compose("train", overrides=["algo=gvf_bcq", *pipeline.gvf_bcq_overrides(c)]).algo)
+                  for c in (new, old))
+        en, eo = (OmegaConf.to_container(compose("train", overrides=["algo=e2e_bcq", *pipeline.train_overrides_of(c, "e2e_bcq")]).algo)
+                  for c in (new, old))
+    assert gn["gvf"].pop("cumulants") == ["alpha", "beta_ahead"] and go["gvf"].pop("cumulants") == ["alpha", "beta"]
+    assert gn["gvf"].pop("gvf_target_rate") == 0.01 and go["gvf"].pop("gvf_target_rate") == 0.0
+    assert gn == go and en == eo
+    seconds = lambda c: len(c.train_roads) * len(c.directions) * c.seconds_per_bag
+    assert seconds(new) == seconds(old) == 2 * 3600 * 0.8          # + 20% on the test carpet
+    assert set(new.train_roads) - set(old.train_roads) == {"skyline1", "skyline2"}
+    assert new.beta_ahead_m == 0.5 and old.beta_ahead_m == 0.0
+    a, b = OmegaConf.to_container(new), OmegaConf.to_container(old)
+    for k in ("out", "gvf_overrides", "train_roads", "seconds_per_bag", "beta_ahead_m"):
+        a.pop(k), b.pop(k)
+    assert a == b
+
+
+def test_the_process_stage_writes_beta_ahead_and_refuses_a_dataset_without_it(cfg, monkeypatch):
+    import json
+    import gvfrl.bags.build as build_mod
+    out = Path(cfg.out)
+    (out / "bags").mkdir(parents=True)
+
+    def write_ds(c):
+        Path(c.out).mkdir(parents=True, exist_ok=True)
+        (Path(c.out) / "meta.json").write_text(json.dumps({"config": {"beta_ahead_m": c.beta_ahead_m}}))
+    proc = Recorder(write_ds)
+    monkeypatch.setattr(build_mod, "build_dataset", proc)
+    cfg.beta_ahead_m = 0.5
+    ds = pipeline._process(cfg, out, out / "bags")
+    assert proc.calls[0].beta_ahead_m == 0.5
+    pipeline._process(cfg, out, out / "bags")                       # built at that distance: skipped
+    cfg.beta_ahead_m = 0.7
+    with pytest.raises(ValueError, match=rf"beta_ahead_m = 0.5.*process out={ds} relabel=true beta_ahead_m=0.7"):
+        pipeline._process(cfg, out, out / "bags")
+    assert len(proc.calls) == 1
