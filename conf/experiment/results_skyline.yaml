@@ -15,6 +15,10 @@ out: outputs/results_skyline
 train_roads: [circle, rectangle, triangle, kidney, serpent, figure8, skyline1, skyline2]
 seconds_per_bag: 360.0
 beta_ahead_m: 0.5
+# the closed-loop prediction check compares [alpha, beta] predictions only (it refuses a
+# beta_ahead predictor); this GVF is scored on the test roads' bags by the readability
+# instrument instead (gvf_predictor=<run>/predictor.pt, section 9)
+check_predictions: false
 gvf_overrides:
   - algo.gvf.frame_lags=[0,10]
   - algo.gvf.gvf_target_rate=0.01
