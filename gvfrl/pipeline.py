@@ -144,7 +144,8 @@ def _process(cfg, out: Path, bags: Path) -> Path:
     from .bags.build import build_dataset
     ds = out / "dataset"
     if (ds / "meta.json").exists():
-        have = float(json.loads((ds / "meta.json").read_text()).get("config", {}).get("beta_ahead_m", 0.0))
+        from .data.dataset import labelled_beta_ahead_m
+        have = labelled_beta_ahead_m(ds)
         if cfg.beta_ahead_m > 0 and have != cfg.beta_ahead_m:
             raise ValueError(f"pipeline.beta_ahead_m: the dataset {ds} was built with beta_ahead_m = {have}, "
                              f"not {cfg.beta_ahead_m}; add the label without decoding an image: "

@@ -57,9 +57,8 @@ def save_predictor(path: Path, trainer) -> Path:
 def dataset_beta_ahead_m(path) -> float:
     """The distance (m) of the ``beta_ahead`` label of the processed dataset at ``path`` (its
     meta.json's ``config.beta_ahead_m``): the value the oracle's closed loop must use."""
-    import json
-    meta = json.loads((Path(path) / "meta.json").read_text())
-    d = float(meta.get("config", {}).get("beta_ahead_m", 0.0))
+    from ..data.dataset import labelled_beta_ahead_m
+    d = labelled_beta_ahead_m(path)
     if not d > 0:
         raise ValueError(f"dataset {path}: no beta_ahead label (meta.json config.beta_ahead_m = {d}); add it with "
                          f"`python -m gvfrl.process out={path} relabel=true beta_ahead_m=<m>`")

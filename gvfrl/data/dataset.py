@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-__all__ = ["open_dataset", "DatasetError", "EXPECTED", "OPTIONAL"]
+__all__ = ["open_dataset", "labelled_beta_ahead_m", "DatasetError", "EXPECTED", "OPTIONAL"]
 
 
 class DatasetError(Exception):
@@ -35,6 +35,13 @@ EXPECTED = {
 OPTIONAL = {
     "beta_ahead": ("float32", ()),
 }
+
+
+def labelled_beta_ahead_m(path) -> float:
+    """The distance (m) of the ``beta_ahead`` label of the processed dataset at ``path`` (its
+    meta.json's ``config.beta_ahead_m``); 0.0 when it has none."""
+    meta = json.loads((Path(path) / "meta.json").read_text())
+    return float(meta.get("config", {}).get("beta_ahead_m", 0.0))
 
 
 def open_dataset(path):
