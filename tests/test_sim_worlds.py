@@ -89,15 +89,50 @@ def test_adding_a_road_is_adding_a_file(tmp_path):
 
 def test_damaged_variants_repeat_their_base():
     """A -D road is its base road with damaged markings: same split, shape, geometry, lane and
-    surface (a copy-paste slip in its control points would silently test a different road)."""
+    surface (a copy-paste slip in its control points would silently test a different road).
+    The damaged training variants (section 10 of docs/results_readable.md) are the one
+    exception to the split: they are ``train_extra`` (never collected unless named) whatever
+    their base's training split."""
     damaged = [n for n in list_roads("jackal") if n.endswith("-D")]
-    assert len(damaged) == 5
+    assert len(damaged) == 9
     for n in damaged:
         s = load_road_spec(f"envs/jackal/{n}.yaml")
         b = load_road_spec(f"envs/jackal/{s.base}.yaml")
         assert s.damaged and not b.damaged and n == f"{s.base}-D", n
-        for f in ("split", "shape", "control_points", "corner_radius", "lane_width", "surface"):
+        for f in ("shape", "control_points", "corner_radius", "lane_width", "surface"):
             assert getattr(s, f) == getattr(b, f), (n, f)
+        if s.split == "train_extra":
+            assert b.split in ("train", "train_extra"), n
+        else:
+            assert s.split == b.split, n
+    train_d = {n for n in damaged if load_road_spec(f"envs/jackal/{n}.yaml").split == "train_extra"}
+    assert train_d == {"rectangle-D", "kidney-D", "skyline1-D", "skyline2-D"}
+    assert not train_d & set(list_roads("jackal", "train"))
+
+
+@pytest.mark.parametrize("name", ["kidney-D", "skyline1-D"])
+def test_a_damaged_training_road_changes_only_its_markings(name):
+    """Its floor is its base's (the pattern is seeded by the base's name), texel for texel,
+    everywhere more than 1.3 m from the centreline (stray marks lie within 0.9 + 0.25 m of it);
+    on the tape itself, damage removes bright texels. A damaged road that repainted its floor
+    would teach the network a floor, not damage."""
+    import cv2
+    import numpy as np
+
+    d, b = load_world("jackal", name), load_world("jackal", name.removesuffix("-D"))
+    assert d.gray.shape == b.gray.shape and (d.x0, d.y1) == (b.x0, b.y1)
+    px = np.stack([(b.road.points[:, 0] - b.x0) / b.res - 0.5, (b.y1 - b.road.points[:, 1]) / b.res - 0.5], 1)
+    near = np.zeros(b.gray.shape, np.uint8)
+    cv2.polylines(near, [np.round(px).astype(np.int32)], True, 1, thickness=int(2 * 1.3 / b.res))
+    far = near == 0
+    assert far.mean() > 0.3
+    np.testing.assert_array_equal(d.texture[far], b.texture[far])
+    band = [np.zeros(b.gray.shape, np.uint8) for _ in range(2)]
+    for m, r in zip(band, (0.34, 0.47)):
+        cv2.polylines(m, [np.round(px).astype(np.int32)], True, 1, thickness=int(2 * r / b.res))
+    tapes = (band[1] == 1) & (band[0] == 0)  # 0.34-0.47 m out: the tapes (0.38-0.43 m)
+    bright = lambda w: int((w.gray[tapes] > 200).sum())
+    assert bright(d) < 0.95 * bright(b)
 
 
 def test_validation_roads_have_what_the_test_grid_fails_on():
