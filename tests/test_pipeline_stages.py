@@ -311,8 +311,8 @@ def test_results_skyline_is_results_frames_with_the_roads_label_and_gvf_of_secti
     assert set(new.train_roads) - set(old.train_roads) == {"skyline1", "skyline2"}
     assert new.beta_ahead_m == 0.5 and old.beta_ahead_m == 0.0
     a, b = OmegaConf.to_container(new), OmegaConf.to_container(old)
-    assert not new.check_predictions and old.check_predictions
-    for k in ("out", "gvf_overrides", "train_roads", "seconds_per_bag", "beta_ahead_m", "check_predictions"):
+    assert new.check_predictions and old.check_predictions  # beta_ahead is checked at its distance
+    for k in ("out", "gvf_overrides", "train_roads", "seconds_per_bag", "beta_ahead_m"):
         a.pop(k), b.pop(k)
     assert a == b
 

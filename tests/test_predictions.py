@@ -274,14 +274,54 @@ def test_unknown_road_or_lap_is_refused(tmp_path):
         evaluate_predictions(cfg, tmp_path / "out")
 
 
-def test_a_predictor_of_other_cumulants_is_sent_to_the_readability_instrument(tmp_path):
-    """The closed-loop truth is of alpha and beta: a beta_ahead predictor is refused with the
-    command that scores it, before any lap is driven."""
+def test_a_beta_ahead_predictor_is_checked_against_its_own_distance(tmp_path):
+    """A predictor of [alpha, beta_ahead] is checked in closed loop at the distance it was
+    trained with (its predictor.pt's beta_ahead_m): its names and truths are beta_ahead's
+    (bounded by pi/2); without a recorded distance it is refused, naming the file, before any
+    lap is driven."""
     from gvfrl.evaluation.predictions import evaluate_predictions
     _tiny_predictor(tmp_path / "predictor.pt")
     st = torch.load(tmp_path / "predictor.pt", weights_only=False)
-    torch.save({**st, "cumulants": ["alpha", "beta_ahead"]}, tmp_path / "ahead.pt")
-    cfg = _compose([f"predictor={tmp_path / 'ahead.pt'}", "progress=false"])
-    with pytest.raises(ValueError, match=r"gvfrl.readability fractions=\[\] cumulants=\[alpha,beta_ahead\]"):
+    torch.save({**st, "cumulants": ["alpha", "beta_ahead"]}, tmp_path / "nodist.pt")
+    cfg = _compose([f"predictor={tmp_path / 'nodist.pt'}", "progress=false"])
+    with pytest.raises(ValueError, match=r"nodist.pt predicts .*beta_ahead needs its distance"):
         evaluate_predictions(cfg, tmp_path / "out")
     assert not (tmp_path / "out" / "metrics.json").exists()
+    torch.save({**st, "cumulants": ["alpha", "beta_ahead"], "beta_ahead_m": 0.5}, tmp_path / "ahead.pt")
+    cfg = _compose([f"predictor={tmp_path / 'ahead.pt'}", "states.roads=[kidney]",
+                    "states.directions=[cw]", "states.duration_s=3", "states.warmup_s=1",
+                    "n_rollouts=2", "truncation_tol=0.05", "progress=false", "plots=false"])
+    result = evaluate_predictions(cfg, tmp_path / "out")
+    assert result["predictions"][4:] == ["beta_ahead@0", "beta_ahead@0.5", "beta_ahead@0.9", "beta_ahead@0.95"]
+    assert result["truncation_bound"]["beta_ahead@0.9"] == pytest.approx(math.pi / 2 * 0.9 ** 59)
+    assert result["scopes"]["train"]["beta_ahead@0"]["true_std"] > 0.05  # kidney turns 0.5 m ahead
+
+
+def test_beta_ahead_truth_sees_the_corner_before_the_vehicle():
+    """Straight edge of a rectangle, tau = keep the last action, no noise: the projection's arc
+    length is x_i = 1 + v T (i + 1) cos(theta) (m), so the road angle d m ahead is -theta until
+    x_i + d passes the corner at x = 10 m and pi/2 - theta after it, while beta stays -theta.
+    The GVFs are the discounted sums of that step function (a sign flip, a distance of 0 or
+    the heading taken at x_i - d all fail)."""
+    y0, theta, v, d = 0.0, math.asin(0.02), 0.3, 6.585
+    road = straight_road()
+    st = straight_state(road, y0, theta, v)
+    truth = monte_carlo_gvf(road, [st], gammas=GAMMAS, tau=[0.0, 0.0], n_rollouts=2,
+                            action_low=LOW, action_high=HIGH, rng=np.random.default_rng(0),
+                            actuation_noise=False, cumulants=("beta", "beta_ahead"), beta_ahead_m=d)
+    K = truth.horizon
+    x = 1.0 + v * T * np.arange(1, K + 1) * math.cos(theta)
+    assert np.abs(x + d - 10.0).min() > 0.01  # no step near the corner's interpolation
+    ahead = np.where(x + d > 10.0, math.pi / 2, 0.0) - theta
+    assert 0 < (x + d > 10.0).sum() < K
+    g = np.array(GAMMAS)
+    w = (1 - g)[None, :] * g[None, :] ** np.arange(K)[:, None]  # (K, n_g)
+    want = np.concatenate([(-theta * w).sum(0), (ahead[:, None] * w).sum(0)])
+    np.testing.assert_allclose(truth.mean[0], want, atol=1e-6)
+    np.testing.assert_allclose(truth.tail, truncation_bound(GAMMAS, K, bounds=(math.pi / 2,) * 2))
+    with pytest.raises(ValueError, match="beta_ahead needs its distance"):
+        monte_carlo_gvf(road, [st], gammas=GAMMAS, tau=[0.0, 0.0], n_rollouts=2, action_low=LOW,
+                        action_high=HIGH, rng=np.random.default_rng(0), cumulants=("beta_ahead",))
+    with pytest.raises(ValueError, match="knows"):
+        monte_carlo_gvf(road, [st], gammas=GAMMAS, tau=[0.0, 0.0], n_rollouts=2, action_low=LOW,
+                        action_high=HIGH, rng=np.random.default_rng(0), cumulants=("gamma",))

@@ -15,10 +15,9 @@ out: outputs/results_skyline
 train_roads: [circle, rectangle, triangle, kidney, serpent, figure8, skyline1, skyline2]
 seconds_per_bag: 360.0
 beta_ahead_m: 0.5
-# the closed-loop prediction check compares [alpha, beta] predictions only (it refuses a
-# beta_ahead predictor); this GVF is scored on the test roads' bags by the readability
-# instrument instead (gvf_predictor=<run>/predictor.pt, section 9)
-check_predictions: false
+# the closed-loop prediction check of results_frames stays on: it computes the Monte Carlo
+# truth of beta_ahead at the predictor's own distance (session 18; section 9's runs were made
+# before, with check_predictions=false, and scored by the readability instrument instead)
 gvf_overrides:
   - algo.gvf.frame_lags=[0,10]
   - algo.gvf.gvf_target_rate=0.01

@@ -1,7 +1,9 @@
 """The true GVFs of a Jackal simulator state, by Monte Carlo rollouts of the target policy tau.
 
 Definition (the conventions of :class:`gvfrl.objectives.GVFLoss` and docs/gvf.md): for the
-cumulants ``c = [alpha, beta]`` (docs/conventions.md) and each discount gamma_j,
+cumulants ``c = [alpha, beta]`` (docs/conventions.md; or any of ``CUMULANT_BOUNDS``'s names, such as
+``beta_ahead``, the road angle ``beta_ahead_m`` metres ahead, :func:`gvfrl.bags.labels.beta_ahead`)
+and each discount gamma_j,
 
     v_kj(s) = E_tau[ sum_{i>=0} gamma_j^i * sc_j * c_k(t+i+1) * prod_{m=1..i} (1 - terminated(t+m)) ]
 
@@ -30,7 +32,7 @@ simulator's own generator at the state is not reused (all rollouts from one gene
 would be the same path, and the GVF is an expectation over the noise).
 
 Truncation: the sum stops after ``horizon`` steps K; with |c_k| <= c_max (1 for alpha, pi/2 rad
-for beta) the neglected tail of the scaled sum is at most ``gamma^K c_max`` (unscaled:
+for beta and beta_ahead) the neglected tail of the scaled sum is at most ``gamma^K c_max`` (unscaled:
 ``gamma^K c_max / (1 - gamma)``). :func:`horizon_for` picks the smallest K with
 ``gamma^K <= tol`` for the largest gamma (tol 1e-3: K = 135 steps = 13.5 s for gamma 0.95).
 """
@@ -48,10 +50,23 @@ from ..sim.road import Road, wrap_pad
 from ..sim.vehicles import JackalParams
 
 __all__ = ["SimState", "GVFTruth", "jackal_step", "horizon_for", "truncation_bound",
-           "CUMULANT_BOUNDS", "monte_carlo_gvf", "monte_carlo_gvf_in_sim"]
+           "CUMULANT_BOUNDS", "cumulant_bounds", "monte_carlo_gvf", "monte_carlo_gvf_in_sim"]
 
 #: max |c_k| of the cumulants [alpha, beta]: alpha is clipped to [-1, 1], beta to [-pi/2, pi/2] rad.
 CUMULANT_BOUNDS = (1.0, math.pi / 2)
+#: the cumulants a rollout can sum, with their max |c_k| (beta_ahead is clipped as beta is)
+_BOUND_OF = {"alpha": 1.0, "beta": math.pi / 2, "beta_ahead": math.pi / 2}
+
+
+def cumulant_bounds(cumulants: Sequence[str], beta_ahead_m: float | None = None) -> tuple:
+    """max |c_k| of each of ``cumulants`` (names of :data:`_BOUND_OF`); refuses an unknown name
+    and a ``beta_ahead`` without its distance ``beta_ahead_m`` (m)."""
+    bad = [c for c in cumulants if c not in _BOUND_OF]
+    if bad or not cumulants:
+        raise ValueError(f"cumulants: {list(cumulants)}: the Monte Carlo truth knows {sorted(_BOUND_OF)}")
+    if "beta_ahead" in cumulants and (beta_ahead_m is None or not beta_ahead_m >= 0):
+        raise ValueError(f"cumulants: beta_ahead needs its distance beta_ahead_m (m), got {beta_ahead_m}")
+    return tuple(_BOUND_OF[c] for c in cumulants)
 
 
 @dataclass(frozen=True)
@@ -188,8 +203,17 @@ def _tau_std(tau) -> np.ndarray:
     return std
 
 
+def _cumulants(road, q, yaw, cumulants, beta_ahead_m) -> np.ndarray:
+    """(N, n_c) cumulants at the projected poses ``q`` (a RoadQuery) with headings ``yaw`` (rad)."""
+    from ..bags.labels import beta_ahead
+    cols = {"alpha": lambda: q.alpha, "beta": lambda: q.beta,
+            "beta_ahead": lambda: beta_ahead(road, q.s, yaw, beta_ahead_m)}
+    return np.stack([np.asarray(cols[c](), np.float64) for c in cumulants], 1)
+
+
 def _rollout_chunk(road, params, slip, window, starts, gammas, std, n_rollouts, low, high,
-                   rng, horizon, scale, terminate, actuation_noise):
+                   rng, horizon, scale, terminate, actuation_noise, cumulants=("alpha", "beta"),
+                   beta_ahead_m=None):
     """Sums of one group of states: returns (S, R, n_c, n_g)."""
     rep = n_rollouts
     kin = np.array([[s.x, s.y, s.yaw, s.v, s.omega] for s in starts], np.float64)
@@ -200,7 +224,7 @@ def _rollout_chunk(road, params, slip, window, starts, gammas, std, n_rollouts, 
     g = np.asarray(gammas, np.float64)
     weight = (1.0 - g) if scale else np.ones_like(g)  # sc_j gamma_j^i, i = 0
     alive = np.ones(n)
-    acc = np.zeros((n, 2, len(g)))
+    acc = np.zeros((n, len(cumulants), len(g)))
     draw_actions = bool((std > 0).any())
     search = _WindowSearch(road, window)
     for _ in range(horizon):
@@ -213,12 +237,12 @@ def _rollout_chunk(road, params, slip, window, starts, gammas, std, n_rollouts, 
         last = a
         index = search(x, y, index)
         q = road.query(np.stack([x, y], 1), yaw, prev_index=index, window=0)  # projection
-        c = np.stack([q.alpha, q.beta], 1)  # c(t+i+1)
+        c = _cumulants(road, q, yaw, cumulants, beta_ahead_m)  # c(t+i+1)
         acc += (alive[:, None] * c)[:, :, None] * weight[None, None, :]
         if terminate:
             alive = alive * (np.abs(q.track_pos) <= 1.0)
         weight = weight * g
-    return acc.reshape(len(starts), rep, 2, len(g))
+    return acc.reshape(len(starts), rep, len(cumulants), len(g))
 
 
 def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[float], tau,
@@ -228,7 +252,8 @@ def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[
                     window: int = 50, horizon: int | None = None,
                     tol: float = 1e-3, scale_cumulant: bool = True,
                     terminate_off_lane: bool = False, actuation_noise: bool = True,
-                    max_batch: int = 20_000) -> GVFTruth:
+                    max_batch: int = 20_000, cumulants: Sequence[str] = ("alpha", "beta"),
+                    beta_ahead_m: float | None = None) -> GVFTruth:
     """Monte Carlo GVFs of ``starts`` on ``road`` (in its driving direction).
 
     Args:
@@ -245,11 +270,14 @@ def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[
         horizon: steps summed (None: :func:`horizon_for` (gammas, tol)).
         scale_cumulant, terminate_off_lane, actuation_noise: see the module docstring.
         max_batch: rollouts simulated at once (memory).
+        cumulants: the cumulants summed, in this order (``alpha``, ``beta``, ``beta_ahead``);
+        beta_ahead_m: the distance (m) of ``beta_ahead``, which it requires.
     """
     if n_rollouts < 1:
         raise ValueError(f"n_rollouts must be >= 1, got {n_rollouts}")
     if len(starts) == 0:
         raise ValueError("monte_carlo_gvf: no start state")
+    bounds = cumulant_bounds(cumulants, beta_ahead_m)
     std = _tau_std(tau)
     k = horizon_for(gammas, tol) if horizon is None else int(horizon)
     if k < 1:
@@ -259,7 +287,7 @@ def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[
     sums = [
         _rollout_chunk(road, params, (yaw_slip, yaw_slip_per_speed, max_slip), window, starts[i:i + per], gammas, std,
                        n_rollouts, low, high, rng, k, scale_cumulant, terminate_off_lane,
-                       actuation_noise)
+                       actuation_noise, tuple(cumulants), beta_ahead_m)
         for i in range(0, len(starts), per)
     ]
     g = np.concatenate(sums, 0)  # (S, R, n_c, n_g)
@@ -270,7 +298,7 @@ def monte_carlo_gvf(road: Road, starts: Sequence[SimState], *, gammas: Sequence[
     else:
         se = np.full_like(mean, np.nan)
     return GVFTruth(mean=mean, se=se, horizon=k, n_rollouts=int(n_rollouts),
-                    tail=truncation_bound(gammas, k, scale_cumulant))
+                    tail=truncation_bound(gammas, k, scale_cumulant, bounds))
 
 
 def monte_carlo_gvf_in_sim(sim, starts: Sequence[SimState], *, action_low, action_high,

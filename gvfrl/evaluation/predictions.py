@@ -250,7 +250,7 @@ def _evaluate_lap(cfg, predictor: LoadedPredictor, tau, road: str, direction: st
         gammas=predictor.gammas, tau=tau, n_rollouts=cfg.n_rollouts,
         rng=np.random.default_rng([seed, 2]), horizon=cfg.horizon, tol=cfg.truncation_tol,
         scale_cumulant=cfg.scale_cumulant, terminate_off_lane=cfg.terminate_off_lane,
-        max_batch=cfg.max_batch)
+        max_batch=cfg.max_batch, cumulants=predictor.cumulants, beta_ahead_m=predictor.beta_ahead_m)
     group = road_group(env)
     env.close()
     return lap, group, truth, predict(predictor, lap.obs)
@@ -296,12 +296,12 @@ def evaluate_predictions(cfg, out_dir) -> dict:
     tau = LastActionGaussian(list(cfg.tau_std), dims=list(cfg.tau_dims))
     from ..training.device import resolve_device
     predictor = load_predictor(cfg.predictor, resolve_device(cfg.device, "device"))
-    if tuple(predictor.cumulants) != CUMULANT_NAMES:
-        raise ValueError(f"predictor: {cfg.predictor} predicts the cumulants {list(predictor.cumulants)}; "
-                         f"the closed-loop check computes the Monte Carlo truth of {list(CUMULANT_NAMES)} "
-                         f"only: score it with `python -m gvfrl.readability fractions=[] "
-                         f"cumulants=[{','.join(predictor.cumulants)}] gvf_predictor={cfg.predictor} ...` "
-                         f"(or check_predictions=false in the pipeline)")
+    from .gvf_truth import cumulant_bounds
+    try:  # the truth of every cumulant it predicts, at its own beta_ahead distance
+        cumulant_bounds(predictor.cumulants, predictor.beta_ahead_m)
+    except ValueError as e:
+        raise ValueError(f"predictor: {cfg.predictor} predicts the cumulants {list(predictor.cumulants)} "
+                         f"(beta_ahead_m {predictor.beta_ahead_m}): {e}") from None
     names = predictor.names()
     t0 = time.perf_counter()
     laps = [_evaluate_lap(cfg, predictor, tau, road, direction)
