@@ -128,6 +128,7 @@ def test_termination_stops_the_sum_after_the_terminal_cumulant():
 def test_vectorised_rollout_is_the_serial_simulator():
     """One rollout of tau = keep the last action from a copy of the simulator's state equals
     stepping the CameraSim itself with the same noise stream (dynamics, labels, tracker)."""
+    from gvfrl.bags.labels import beta_ahead
     from gvfrl.envs.camera_sim import ImageEffects
     from gvfrl.envs.jackal import JackalLaneEnv
     env = JackalLaneEnv(road="kidney", effects=ImageEffects.none())
@@ -138,17 +139,20 @@ def test_vectorised_rollout_is_the_serial_simulator():
     st = SimState.of(sim, env.last_action)
     gammas, K = [0.0, 0.5, 0.9], 40
     sim.rng = np.random.default_rng(7)
-    want = np.zeros((2, 3))
+    want = np.zeros((3, 3))
     w = 1.0 - np.array(gammas)
     for _ in range(K):
         lab = sim.step(env.last_action)
-        want += np.array([lab.alpha, lab.beta])[:, None] * w
+        ahead = beta_ahead(sim.road, lab.s, sim.pose[2], 0.5)  # the label at the new pose and yaw
+        want += np.array([lab.alpha, lab.beta, ahead])[:, None] * w
         w = w * np.array(gammas)
     got = monte_carlo_gvf_in_sim(sim, [st], action_low=env.action_low, action_high=env.action_high,
                                  gammas=gammas, tau=[0.0, 0.0], n_rollouts=1,
-                                 rng=np.random.default_rng(7), horizon=K)
-    np.testing.assert_allclose(got.mean[0], want.reshape(-1), atol=1e-9)
+                                 rng=np.random.default_rng(7), horizon=K,
+                                 cumulants=("alpha", "beta", "beta_ahead"), beta_ahead_m=0.5)
+    np.testing.assert_allclose(got.mean[0], want.reshape(-1), atol=1e-6)
     assert abs(want[0, 0]) > 0.05 and abs(want[1, 0]) > 0.05  # a turning, non-trivial case
+    assert abs(want[2, 0] - want[1, 0]) > 0.02  # the road turns within 0.5 m: beta_ahead is not beta
 
 
 def test_window_search_is_the_roads_own():
@@ -274,7 +278,7 @@ def test_unknown_road_or_lap_is_refused(tmp_path):
         evaluate_predictions(cfg, tmp_path / "out")
 
 
-def test_a_beta_ahead_predictor_is_checked_against_its_own_distance(tmp_path):
+def test_a_beta_ahead_predictor_is_checked_against_its_own_distance(tmp_path, monkeypatch):
     """A predictor of [alpha, beta_ahead] is checked in closed loop at the distance it was
     trained with (its predictor.pt's beta_ahead_m): its names and truths are beta_ahead's
     (bounded by pi/2); without a recorded distance it is refused, naming the file, before any
@@ -291,7 +295,18 @@ def test_a_beta_ahead_predictor_is_checked_against_its_own_distance(tmp_path):
     cfg = _compose([f"predictor={tmp_path / 'ahead.pt'}", "states.roads=[kidney]",
                     "states.directions=[cw]", "states.duration_s=3", "states.warmup_s=1",
                     "n_rollouts=2", "truncation_tol=0.05", "progress=false", "plots=false"])
+    import gvfrl.evaluation.predictions as preds
+    seen = []
+    real = preds.monte_carlo_gvf_in_sim
+
+    def spy(*a, **kw):
+        seen.append((tuple(kw["cumulants"]), kw["beta_ahead_m"]))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(preds, "monte_carlo_gvf_in_sim", spy)
     result = evaluate_predictions(cfg, tmp_path / "out")
+    assert seen == [(("alpha", "beta_ahead"), 0.5)]  # the truth of what it predicts, at its distance
+    assert result["cumulants"] == ["alpha", "beta_ahead"] and result["beta_ahead_m"] == 0.5
     assert result["predictions"][4:] == ["beta_ahead@0", "beta_ahead@0.5", "beta_ahead@0.9", "beta_ahead@0.95"]
     assert result["truncation_bound"]["beta_ahead@0.9"] == pytest.approx(math.pi / 2 * 0.9 ** 59)
     assert result["scopes"]["train"]["beta_ahead@0"]["true_std"] > 0.05  # kidney turns 0.5 m ahead
@@ -319,9 +334,11 @@ def test_beta_ahead_truth_sees_the_corner_before_the_vehicle():
     want = np.concatenate([(-theta * w).sum(0), (ahead[:, None] * w).sum(0)])
     np.testing.assert_allclose(truth.mean[0], want, atol=1e-6)
     np.testing.assert_allclose(truth.tail, truncation_bound(GAMMAS, K, bounds=(math.pi / 2,) * 2))
-    with pytest.raises(ValueError, match="beta_ahead needs its distance"):
-        monte_carlo_gvf(road, [st], gammas=GAMMAS, tau=[0.0, 0.0], n_rollouts=2, action_low=LOW,
-                        action_high=HIGH, rng=np.random.default_rng(0), cumulants=("beta_ahead",))
+    for bad in (None, 0.0, math.inf):
+        with pytest.raises(ValueError, match="beta_ahead needs its distance"):
+            monte_carlo_gvf(road, [st], gammas=GAMMAS, tau=[0.0, 0.0], n_rollouts=2, action_low=LOW,
+                            action_high=HIGH, rng=np.random.default_rng(0), cumulants=("beta_ahead",),
+                            beta_ahead_m=bad)
     with pytest.raises(ValueError, match="knows"):
         monte_carlo_gvf(road, [st], gammas=GAMMAS, tau=[0.0, 0.0], n_rollouts=2, action_low=LOW,
                         action_high=HIGH, rng=np.random.default_rng(0), cumulants=("gamma",))

@@ -107,7 +107,9 @@ def test_damaged_variants_repeat_their_base():
             assert s.split == b.split, n
     train_d = {n for n in damaged if load_road_spec(f"envs/jackal/{n}.yaml").split == "train_extra"}
     assert train_d == {"rectangle-D", "kidney-D", "skyline1-D", "skyline2-D"}
-    assert not train_d & set(list_roads("jackal", "train"))
+    from gvfrl.bags.collect import plan_jobs
+    from gvfrl.bags.config import CollectConfig
+    assert not train_d & {j.road for j in plan_jobs(CollectConfig())}  # collected only when named
 
 
 @pytest.mark.parametrize("name", ["kidney-D", "skyline1-D"])

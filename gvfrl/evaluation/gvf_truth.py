@@ -64,8 +64,9 @@ def cumulant_bounds(cumulants: Sequence[str], beta_ahead_m: float | None = None)
     bad = [c for c in cumulants if c not in _BOUND_OF]
     if bad or not cumulants:
         raise ValueError(f"cumulants: {list(cumulants)}: the Monte Carlo truth knows {sorted(_BOUND_OF)}")
-    if "beta_ahead" in cumulants and (beta_ahead_m is None or not beta_ahead_m >= 0):
-        raise ValueError(f"cumulants: beta_ahead needs its distance beta_ahead_m (m), got {beta_ahead_m}")
+    if "beta_ahead" in cumulants and (beta_ahead_m is None or not (math.isfinite(beta_ahead_m) and beta_ahead_m > 0)):
+        raise ValueError(f"cumulants: beta_ahead needs its distance beta_ahead_m, a finite distance > 0 m "
+                         f"(0 would be beta), got {beta_ahead_m}")
     return tuple(_BOUND_OF[c] for c in cumulants)
 
 
@@ -99,7 +100,7 @@ class GVFTruth:
     """Monte Carlo GVFs of S states.
 
     mean, se: (S, n_cumulants * n_gammas), cumulant-major like ``phi``
-    (``[alpha@g0..gK, beta@g0..gK]``): the average over the rollouts and its standard error
+    (``[c0@g0..gK, c1@g0..gK, ...]`` for the cumulants in order, by default alpha and beta): the average over the rollouts and its standard error
     (std with ddof=1 / sqrt(n_rollouts); NaN for one rollout). horizon: steps summed; tail: (n_phi,) bound on the
     truncated part of each sum; n_rollouts: rollouts per state.
     """

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 __all__ = ["lap_figure", "scatter_figure", "GROUP_COLORS"]
 
 GROUP_COLORS = {"train": "C0", "test": "C1", "test-D": "C3"}
-_UNITS = {"alpha": "α", "beta": "β (rad)"}
+_UNITS = {"alpha": "α", "beta": "β (rad)", "beta_ahead": "β ahead (rad)"}
 
 
 def _grid(names):

@@ -319,6 +319,7 @@ def evaluate_predictions(cfg, out_dir) -> dict:
     _write_states(out / "states.csv", laps, names)
     _write_metrics(out / "metrics.csv", scopes)
     result = {"predictor": predictor.path, "predictions": names, "gammas": predictor.gammas,
+              "cumulants": list(predictor.cumulants), "beta_ahead_m": predictor.beta_ahead_m,
               "n_rollouts": int(cfg.n_rollouts), "horizon_steps": int(horizon),
               "truncation_bound": dict(zip(names, map(float, tail))),
               "tau_std": list(map(float, cfg.tau_std)), "tau_dims": [int(d) for d in cfg.tau_dims],
