@@ -206,9 +206,11 @@ def _tau_std(tau) -> np.ndarray:
 
 def _cumulants(road, q, yaw, cumulants, beta_ahead_m) -> np.ndarray:
     """(N, n_c) cumulants at the projected poses ``q`` (a RoadQuery) with headings ``yaw`` (rad)."""
-    from ..bags.labels import beta_ahead
-    cols = {"alpha": lambda: q.alpha, "beta": lambda: q.beta,
-            "beta_ahead": lambda: beta_ahead(road, q.s, yaw, beta_ahead_m)}
+    def ahead():  # imported here: gvfrl.bags pulls in the Hydra config schemas (about 1 s)
+        from ..bags.labels import beta_ahead
+        return beta_ahead(road, q.s, yaw, beta_ahead_m)
+
+    cols = {"alpha": lambda: q.alpha, "beta": lambda: q.beta, "beta_ahead": ahead}
     return np.stack([np.asarray(cols[c](), np.float64) for c in cumulants], 1)
 
 
