@@ -201,6 +201,8 @@ def final_table(runs_by_name: dict, roads: list[str]) -> str:
 TORCS_FINDINGS = (
     ("gvf_ddpg", "ddpg_image", "episode_length", +1, "GVF-DDPG learns to drive; DDPG-Image is unstable (Fig. 24)"),
     ("gvf_ddpg", "ddpg_image", "mean_abs_alpha", -1, "GVF-DDPG keeps the lane centre better (Fig. 25)"),
+    ("gvf_ddpg", "ddpg_image", "mean_abs_beta", -1, "GVF-DDPG keeps the road angle smaller (Fig. 26)"),
+    ("gvf_ddpg", "ddpg_image", "speed_jerk_std", -1, "GVF-DDPG controls its speed more smoothly (Fig. 27)"),
     ("gvf_ddpg", "gvf_ddpg_myopic", "mean_abs_alpha", -1, "multi-horizon beats myopic (gamma = 0) predictions"),
     ("gvf_ddpg", "gvf_ddpg_myopic", "mean_abs_beta", -1, "multi-horizon beats myopic on road angle (Fig. 26)"),
     ("gvf_ddpg", "gvf_ddpg_single", "mean_abs_alpha", -1, "multi-horizon beats the single gamma = 0.95"),
