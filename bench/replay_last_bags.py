@@ -20,12 +20,14 @@ from gvfrl.gvf.feeders import OfflineFeeder
 
 
 def held_at_end(feeder: OfflineFeeder, capacity: int, data_passes: float) -> Counter:
-    """Items per bag id among the last ``capacity`` of ``data_passes * n_items`` pushes."""
+    """Items per bag id among the last ``capacity`` of ``data_passes * n_items`` pushes (the
+    trainer rounds its pushes up to whole chunks: 244,556 against 244,494 for the skyline data,
+    a difference of under a chunk per bag boundary that this count ignores)."""
     end = data_passes * feeder.n_items
     start, held, pos, epoch = max(end - capacity, 0.0), Counter(), 0, 0
     while pos < end:
         for b in feeder.bag_order(epoch):
-            size = 2 * len(feeder._bag_rows[b]) if feeder.flip else len(feeder._bag_rows[b])
+            size = feeder.bag_items(b)
             overlap = min(pos + size, end) - max(pos, start)
             if overlap > 0:
                 held[b] += int(round(overlap))

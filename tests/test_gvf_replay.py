@@ -132,6 +132,9 @@ def test_feeder_reads_bags_in_seeded_order(dataset):
         assert (np.diff(r) == 1).all()  # in time order, no gaps
     assert not dataset["done"].numpy()[rows].any()
     assert len(rows) == feeder.n_transitions == N - 4
+    for b in expected_bags:  # bag_items counts what a pass yields of each bag, flip included
+        assert feeder.bag_items(b) == 2 * int((bags == b).sum())
+    assert OfflineFeeder(dataset, flip=False).bag_items(expected_bags[0]) == int((bags == expected_bags[0]).sum())
 
 
 def test_feeder_state_round_trip_and_cycle(dataset):

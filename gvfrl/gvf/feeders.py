@@ -72,6 +72,10 @@ class OfflineFeeder:
         rng = np.random.default_rng([self.seed, epoch])
         return [int(b) for b in rng.permutation(self._bags)]
 
+    def bag_items(self, bag: int) -> int:
+        """Items bag ``bag`` yields in one pass (its transitions, twice with the flip)."""
+        return len(self._bag_rows[int(bag)]) * (2 if self.flip else 1)
+
     def _make_order(self, epoch: int) -> torch.Tensor:
         rows = np.concatenate([self._bag_rows[b] for b in self.bag_order(epoch)]).astype(np.int64)
         if self.flip:
