@@ -276,6 +276,13 @@ def visibility(stops: list[dict], road, env_damaged, env_intact, near: float = 0
             "departures_seeing_less_than_their_earlier_passes": (f"{sum(lower)}/{len(lower)}" if lower else None)}
 
 
+def example(members: list[dict]) -> dict:
+    """The stop a figure shows for a spot: of the spot's most common direction, the longest run."""
+    counts = _count(m["direction"] for m in members)
+    common = max(sorted(counts), key=lambda d: counts[d])
+    return max((m for m in members if m["direction"] == common), key=lambda m: m["stop_time_s"])
+
+
 def _median(v) -> float | None:
     return round(float(np.median(v)), 3) if len(v) else None
 
@@ -389,7 +396,7 @@ def main() -> None:
                   "directions": dict(sorted(_count(m["direction"] for m in members).items())),
                   "speeds": dict(sorted(_count(f"{m['max_speed']:g}" for m in members).items())),
                   "folders": dict(sorted(_count(m["folder"] for m in members).items())),
-                  "example": group.index(max(damaged_members or members, key=lambda m: m["stop_time_s"]))}
+                  "example": group.index(example(damaged_members or members))}
             sp["corner_before"] = {d: corner_before(intact.road, s0, d, args.window) for d in sp["directions"]}
             for n in names:
                 if n != base:

@@ -169,6 +169,49 @@ def test_the_oracle_fed_a_predictor_steers_from_its_predictions(tmp_path, monkey
         run_one(both, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
 
 
+def test_the_oracle_fed_one_predicted_label_keeps_the_other_true(tmp_path, monkeypatch):
+    """policy.lowdim_predicted=[alpha]: the oracle's alpha is the predictor's alpha@0 and its beta
+    the simulator's, at every step ([beta]: the other way round); a label the oracle does not
+    read, or the option without a predictor, is refused."""
+    from omegaconf import OmegaConf
+
+    from gvfrl.config import JackalEnvConfig
+    from gvfrl.evaluation import policies
+    from gvfrl.evaluation.config import CheckpointPolicyConfig
+    from gvfrl.evaluation.runner import RunSpec, run_one
+    from gvfrl.modules.networks import make_gvf_predictor
+    torch.manual_seed(0)
+    pred = make_gvf_predictor(60, 120, 8, light=True)
+    torch.save({"state_dict": pred.state_dict(), "n_phi": 8, "gammas": [0.0, 0.5, 0.9, 0.95], "light": True,
+                "image_hw": [60, 120]}, tmp_path / "predictor.pt")
+    oracle = str(_untrained_oracle(tmp_path))
+    seen = _record_lowdim(monkeypatch, policies.MixedLowDim)
+    for part, true_col in ((["alpha"], 1), (["beta"], 0)):
+        seen.clear()
+        pcfg = CheckpointPolicyConfig(path=oracle, num_samples=2, lowdim_predictor=str(tmp_path / "predictor.pt"),
+                                      lowdim_predicted=part)
+        cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig), "policy": OmegaConf.structured(pcfg),
+                                "seed": 0})
+        run_one(cfg, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
+        assert seen
+        for got, a, b in seen:
+            truth = [a, b]
+            assert got[true_col] == pytest.approx(truth[true_col], abs=1e-6)           # the simulator's
+            assert abs(got[1 - true_col] - truth[1 - true_col]) > 1e-3                  # the prediction's
+    for bad, match in ((["beta_ahead"], "lowdim_predicted"), ([], "lowdim_predicted")):
+        pcfg = CheckpointPolicyConfig(path=oracle, lowdim_predictor=str(tmp_path / "predictor.pt"),
+                                      lowdim_predicted=bad)
+        cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig), "policy": OmegaConf.structured(pcfg),
+                                "seed": 0})
+        with pytest.raises(ValueError, match=match):
+            run_one(cfg, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
+    pcfg = CheckpointPolicyConfig(path=oracle, lowdim_predicted=["alpha"])
+    cfg = OmegaConf.create({"env": OmegaConf.structured(JackalEnvConfig), "policy": OmegaConf.structured(pcfg),
+                            "seed": 0})
+    with pytest.raises(ValueError, match="needs policy.lowdim_predictor"):
+        run_one(cfg, RunSpec("LowDim-BCQ", "oval", "ccw", 0.25, 0.5))
+
+
 def test_pipeline_trains_the_oracle_with_the_bcq_budget_of_gvf_bcq(tmp_path):
     from hydra import compose, initialize_config_dir
     from pathlib import Path

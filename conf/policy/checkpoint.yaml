@@ -11,3 +11,4 @@ device: auto       # auto | cpu | cuda | cuda:N (auto: CUDA when present)
 action_key: action
 torch_threads: 1
 lowdim_predictor: null   # the oracle (lowdim_bcq) fed alpha@0, beta@0 of this predictor.pt / policy.pt instead of the truth
+lowdim_predicted: null   # with lowdim_predictor: the labels taken from it, e.g. [alpha] (the others the truth); null = all

@@ -10,7 +10,7 @@ Values the paper does not state are marked "(choice)" here and in ``docs/evaluat
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -117,6 +117,8 @@ class CheckpointPolicyConfig:
     sensor, its defaults the appendix-like ones). ``lowdim_predictor``: for the same policy, a
     ``predictor.pt`` or GVF-BCQ ``policy.pt`` whose alpha@0 and beta@0, read from the camera,
     stand in for the simulator's (the oracle driven by predictions); None = off.
+    ``lowdim_predicted``: with ``lowdim_predictor``, the labels taken from it (e.g. ``[alpha]``;
+    the others stay the simulator's); None = all of them.
     """
 
     name: str = "checkpoint"
@@ -130,6 +132,7 @@ class CheckpointPolicyConfig:
     localization: LocalizationNoiseConfig = field(
         default_factory=lambda: LocalizationNoiseConfig(enabled=False))
     lowdim_predictor: Optional[str] = None
+    lowdim_predicted: Optional[List[str]] = None
 
 
 @dataclass

@@ -327,6 +327,24 @@ class PredictedLowDim:
         return predict(self.predictor, x)[0, self.cols].astype(np.float32)
 
 
+class MixedLowDim:
+    """``lowdim`` with some of the oracle's labels predicted (a :class:`PredictedLowDim`) and
+    the others the simulator's (a :class:`LowDimSource`): which prediction's errors the oracle
+    cannot drive through (``policy.lowdim_predicted``). The predictor reads every frame, so its
+    frame stack is the one it would have alone."""
+
+    def __init__(self, predicted: PredictedLowDim, truth: LowDimSource, from_predictor):
+        self.predicted, self.truth = predicted, truth
+        self.mask = np.asarray(from_predictor, bool)
+
+    def reset(self, env) -> None:
+        self.predicted.reset(env)
+        self.truth.reset(env)
+
+    def __call__(self, info: dict, obs: dict | None = None) -> np.ndarray:
+        return np.where(self.mask, self.predicted(info, obs), self.truth(info, obs)).astype(np.float32)
+
+
 class TensorDictPolicy:
     """Adapter for a TorchRL actor: observation dict -> TensorDict (batch [1]) -> ``action``.
 
@@ -500,6 +518,17 @@ def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
                 raise ValueError(f"policy.lowdim_predictor: {predictor} predicts beta_ahead at {got} m, the oracle "
                                  f"{pcfg.path} was trained on it at {want} m")
             lowdim = PredictedLowDim(loaded, keys)
+            part = get_opt(pcfg, "lowdim_predicted")
+            if part is not None:
+                part = [str(k) for k in part]
+                if not part or any(k not in keys for k in part):
+                    raise ValueError(f"policy.lowdim_predicted={part}: name one or both of the oracle's labels "
+                                     f"{list(keys)} (the others come from the simulator)")
+                if set(part) != set(keys):
+                    truth = LowDimSource(None, keys, getattr(module, "beta_ahead_m", 0.0))
+                    lowdim = MixedLowDim(lowdim, truth, [k in part for k in keys])
+        elif get_opt(pcfg, "lowdim_predicted") is not None:
+            raise ValueError("policy.lowdim_predicted needs policy.lowdim_predictor (the predictor of those labels)")
         else:
             noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
             lowdim = LowDimSource(noise, getattr(module, "lowdim_keys", ("alpha", "beta")),
