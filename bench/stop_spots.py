@@ -230,50 +230,64 @@ def departure(trace: dict, centre: float = 0.25) -> int:
 TAPE = 170  # gray level above which a clean render's pixel is tape (floor <= 160, tape 235)
 
 
-def tape_in_view(env_damaged, env_intact, pose) -> dict:
+def tape_in_view(env_damaged, env_intact, pose, env_bare=None) -> dict:
     """Pixels of the policy image at ``pose`` (m, m, rad) that are lane tape on the intact road
-    (``lane_px``), the share of them still tape on the damaged one (``visible``: a gap or a
-    fade removes it), and the damaged image's tape pixels that are not lane tape (``stray_px``)."""
-    lane = _render(env_intact, pose) > TAPE
+    without its room (``lane_px``; on the intact road itself without ``env_bare``), the share
+    of them still tape on the damaged one (``visible``: a gap, a fade or a dim light removes
+    it), the damaged image's bright pixels that are neither lane tape nor the room's
+    (``stray_px``), and with ``env_bare`` the pixels the room makes as bright as tape
+    (``room_bright_px``: the carpet under a lamp's pool of light, lit boxes and furniture)."""
+    lane = _render(env_bare if env_bare is not None else env_intact, pose) > TAPE
+    room = (_render(env_intact, pose) > TAPE) & ~lane if env_bare is not None else np.zeros_like(lane)
     seen = _render(env_damaged, pose) > TAPE
     n = int(lane.sum())
     return {"lane_px": n, "visible": float((lane & seen).sum() / n) if n else None,
-            "stray_px": int((seen & ~lane).sum())}
+            "stray_px": int((seen & ~lane & ~room).sum()), "room_bright_px": int(room.sum())}
 
 
-def visibility(stops: list[dict], road, env_damaged, env_intact, near: float = 0.1, gap_s: float = 5.0) -> dict:
-    """The lane tape in view at each damaged-road departure, against the same run's earlier
+def visibility(stops: list[dict], road, env_damaged, env_intact, env_bare, near: float = 0.1,
+               gap_s: float = 5.0) -> dict:
+    """What the camera shows at each departure (:func:`tape_in_view`: the share of the lane
+    tape still visible, the pixels the room makes as bright as tape), against the same run's earlier
     passes of the same place (the step of each earlier pass nearest to it, within ``near`` m,
-    at least ``gap_s`` s before) and the runs as a whole (every 10th step): medians, and the share of departures that see less of the
-    lane than the median of their own earlier passes."""
-    dep, earlier, lower, every = [], [], [], []
+    at least ``gap_s`` s before) and the runs as a whole (every 10th step): medians, and the
+    share of departures that see less of the lane than the median of their own earlier passes."""
+    keys = ("visible", "room_bright_px")
+    dep, earlier, every = ({k: [] for k in keys} for _ in range(3))
+    lower = []
     for st in stops:
         tr = st["trace"]
+        at = lambda k: tape_in_view(env_damaged, env_intact, (tr["x"][k], tr["y"][k], tr["yaw"][k]),  # noqa: E731
+                                    env_bare)
         j = departure(tr)
-        for k in range(0, j, 10):  # the run as a whole, every second
-            v = tape_in_view(env_damaged, env_intact, (tr["x"][k], tr["y"][k], tr["yaw"][k]))["visible"]
-            if v is not None:
-                every.append(v)
+        for k in range(0, j, 10):
+            _push(every, at(k))
+        here = at(j)
+        _push(dep, here)
         s_all = road.nearest_index(np.stack([tr["x"], tr["y"]], 1)) * road.spacing
         d = np.abs((s_all - s_all[j] + road.length / 2) % road.length - road.length / 2)
-        at = tape_in_view(env_damaged, env_intact, (tr["x"][j], tr["y"][j], tr["yaw"][j]))
-        if at["visible"] is None:
-            continue
-        passes = []
         cand = np.flatnonzero((d < near) & (tr["t"] < tr["t"][j] - gap_s))
-        for group in np.split(cand, np.flatnonzero(np.diff(cand) > 1) + 1) if len(cand) else []:
-            k = int(group[np.argmin(d[group])])
-            v = tape_in_view(env_damaged, env_intact, (tr["x"][k], tr["y"][k], tr["yaw"][k]))["visible"]
-            if v is not None:
-                passes.append(v)
-        dep.append(at["visible"])
-        if passes:
-            earlier.extend(passes)
-            lower.append(at["visible"] < float(np.median(passes)))
-    return {"departures": len(dep), "visible_at_departure_median": _median(dep),
-            "visible_over_the_runs_median": _median(every),
-            "earlier_passes": len(earlier), "visible_earlier_median": _median(earlier),
-            "departures_seeing_less_than_their_earlier_passes": (f"{sum(lower)}/{len(lower)}" if lower else None)}
+        passes = []
+        for group in (np.split(cand, np.flatnonzero(np.diff(cand) > 1) + 1) if len(cand) else []):
+            v = at(int(group[np.argmin(d[group])]))
+            _push(earlier, v)
+            if v["visible"] is not None:
+                passes.append(v["visible"])
+        if passes and here["visible"] is not None:
+            lower.append(here["visible"] < float(np.median(passes)))
+    out = {"departures": len(stops), "earlier_passes": len(earlier["room_bright_px"])}
+    for k in keys:
+        out[f"{k}_at_departure_median"] = _median(dep[k])
+        out[f"{k}_earlier_median"] = _median(earlier[k])
+        out[f"{k}_over_the_runs_median"] = _median(every[k])
+    out["departures_seeing_less_lane_than_their_earlier_passes"] = f"{sum(lower)}/{len(lower)}" if lower else None
+    return out
+
+
+def _push(acc: dict, values: dict) -> None:
+    for k in acc:
+        if values[k] is not None:
+            acc[k].append(values[k])
 
 
 def example(members: list[dict]) -> dict:
@@ -293,7 +307,9 @@ def _render(env, pose) -> np.ndarray:
     return sim.render_policy()
 
 
-def _clean_env(road: str, experiment: str | None):
+def _clean_env(road: str, experiment: str | None, room: bool = True):
+    """The evaluation's env of ``road`` with the ``experiment``'s camera, image effects off
+    (``room=False``: without the room, floor and tape only)."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -306,7 +322,8 @@ def _clean_env(road: str, experiment: str | None):
         c = compose("evaluate")
     for k, v in OmegaConf.to_container(pcfg.camera).items():
         OmegaConf.update(c, f"env.camera.{k}", v, merge=False)
-    return make_env_from_config(c.env, road=road, effects=ImageEffects.none())
+    extra = {} if room else {"scene": None}
+    return make_env_from_config(c.env, road=road, effects=ImageEffects.none(), **extra)
 
 
 def figure(road_name: str, spots: list[dict], stops: list[dict], damaged, intact, experiment, show: int,
@@ -315,7 +332,8 @@ def figure(road_name: str, spots: list[dict], stops: list[dict], damaged, intact
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [s for s in spots if s["damaged_stops"] > 0][:show]
+    own = road_name != intact.road.name  # a damaged road: compared with its intact base
+    shown = [s for s in spots if (s["damaged_stops"] if own else s["intact_stops"]) > 0][:show]
     fig = plt.figure(figsize=(4.5 + 4.6 * max(len(shown), 1), 4.6), constrained_layout=True)
     grid = fig.add_gridspec(2, 1 + 2 * max(len(shown), 1))
     ax = fig.add_subplot(grid[:, 0])
@@ -329,30 +347,39 @@ def figure(road_name: str, spots: list[dict], stops: list[dict], damaged, intact
                 color="tab:red" if st["direction"] == "ccw" else "tab:cyan")
     for i, sp in enumerate(shown):
         ax.annotate(str(i + 1), (sp["x"], sp["y"]), color="yellow", fontsize=12, weight="bold")
-    ax.set_title(f"{road_name}: where stopped runs\nleft the centre (red CCW, cyan CW;\nsquares: on {intact.road.name})",
-                 fontsize=8)
+    others = sorted({st["road"] for st in stops} - {road_name})
+    other = f";\nhollow squares: on {', '.join(others)}" if others else ""
+    ax.set_title(f"{road_name}: where stopped runs\nleft the centre (red CCW, cyan CW{other})", fontsize=8)
     pts = intact.road.points
     ax.set_xlim(pts[:, 0].min() - 0.8, pts[:, 0].max() + 0.8)
     ax.set_ylim(pts[:, 1].min() - 0.8, pts[:, 1].max() + 0.8)
     ax.set_xticks([]), ax.set_yticks([])
-    if shown:
-        env_d, env_i = _clean_env(road_name, experiment), _clean_env(intact.road.name, experiment)
+    if shown:  # the road as driven, beside its intact base (or, for an intact road, without its room)
+        env_d = _clean_env(road_name, experiment)
+        env_i = _clean_env(intact.road.name, experiment, room=own)
+        ref = intact.road.name if own else f"{road_name} without the room"
     for i, sp in enumerate(shown):
-        st = stops[sp["example"]]
+        st = example([stops[k] for k in sp["members"] if stops[k]["road"] == road_name])
         tr = st["trace"]
         j_dep = departure(tr)
         travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr["x"]), np.diff(tr["y"])))])
         j_early = int(np.searchsorted(travelled, travelled[j_dep] - EARLY_M))
         for r, (j, when) in enumerate(((j_early, f"{EARLY_M:g} m before leaving"), (j_dep, "leaving the centre"))):
             pose = (tr["x"][j], tr["y"][j], tr["yaw"][j])
-            for c, (env, what) in enumerate(((env_d, road_name), (env_i, intact.road.name))):
+            for c, (env, what) in enumerate(((env_d, road_name), (env_i, ref))):
                 a = fig.add_subplot(grid[r, 1 + 2 * i + c])
                 a.imshow(_render(env, pose), cmap="gray", vmin=0, vmax=255)
                 a.set_xticks([]), a.set_yticks([])
                 a.set_title(f"spot {i + 1}, {what}: {when}\n{st['run'].split('__')[0]}, "
                             f"{tr['t'][-1] - tr['t'][j]:.1f} s before the stop", fontsize=7)
-    fig.savefig(out, dpi=72)
+    import io
+
+    from PIL import Image
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=72)
     plt.close(fig)
+    buf.seek(0)  # gray images and a few marker colours: a 96-colour palette keeps them, at a third of the size
+    Image.open(buf).convert("RGB").quantize(colors=96, method=Image.Quantize.MEDIANCUT).save(out, optimize=True)
 
 
 def main() -> None:
@@ -396,7 +423,7 @@ def main() -> None:
                   "directions": dict(sorted(_count(m["direction"] for m in members).items())),
                   "speeds": dict(sorted(_count(f"{m['max_speed']:g}" for m in members).items())),
                   "folders": dict(sorted(_count(m["folder"] for m in members).items())),
-                  "example": group.index(example(damaged_members or members))}
+                  "members": g}
             sp["corner_before"] = {d: corner_before(intact.road, s0, d, args.window) for d in sp["directions"]}
             for n in names:
                 if n != base:
@@ -412,11 +439,11 @@ def main() -> None:
                                                      [c[f"damage:{n}"][key] for c in cells])
         at_corners = sum(c["damaged_stops"] + c["intact_stops"] for c in cells)
         seen = {}
-        for n in damages:
+        env_i, env_b = _clean_env(base, args.experiment), _clean_env(base, args.experiment, room=False)
+        for n in names:
             mine = [st for st in group if st["road"] == n]
-            if mine:
-                seen[n] = visibility(mine, intact.road, _clean_env(n, args.experiment),
-                                     _clean_env(base, args.experiment))
+            env_n = env_i if n == base else _clean_env(n, args.experiment)
+            seen[n] = visibility(mine, intact.road, env_n, env_i, env_b)
         total = len(group)
         top = spots[0]["stops"] if spots else 0
         print(json.dumps({"name": "stop_spots", "base_road": base, "roads": names, "stops": total,
@@ -424,13 +451,12 @@ def main() -> None:
                           "in_three_largest": sum(sp["stops"] for sp in spots[:3]),
                           "road_length_m": round(length, 2), "at_corners": at_corners,
                           "spearman_over_corners": assoc, "tape_in_view": seen, "corners": table,
-                          "spot_list": [{k: v for k, v in sp.items() if k != "example"} for sp in spots]}))
+                          "spot_list": [{k: v for k, v in sp.items() if k != "members"} for sp in spots]}))
         if args.png:
             out = Path(args.png)
             out.mkdir(parents=True, exist_ok=True)
             for n in names:
-                if n != base:
-                    figure(n, spots, group, worlds[n], intact, args.experiment, args.show, out / f"{n}.png")
+                figure(n, spots, group, worlds.get(n, intact), intact, args.experiment, args.show, out / f"{n}.png")
 
 
 def _count(items) -> dict:

@@ -102,3 +102,17 @@ def test_stops_of_both_directions_meet_at_the_same_place(tmp_path):
 def test_missing_summary_names_the_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="summary.csv"):
         ss.read_stops([str(tmp_path)])
+
+
+def test_tape_in_view_is_whole_on_the_intact_road_and_less_on_the_damaged_one():
+    """At poses on the centreline the intact road shows all of its own lane tape and no stray
+    tape; the damaged road, where its metre before is the most damaged, shows less of it."""
+    intact, damaged = load_world("jackal", "stairs"), load_world("jackal", "stairs-D")
+    env_i, env_d = ss._clean_env("stairs", "results_skyline"), ss._clean_env("stairs-D", "results_skyline")
+    dmg = ss.Damage(damaged, intact, window=1.0)
+    worst = max(np.arange(0.0, intact.road.length, 0.25), key=lambda s: dmg.before(s, "ccw")["tape_lost_cm2"])
+    p, heading = intact.road.point_at(worst - 0.5)
+    pose = (p[0], p[1], heading)
+    same = ss.tape_in_view(env_i, env_i, pose)
+    assert same["lane_px"] > 100 and same["visible"] == 1.0 and same["stray_px"] == 0
+    assert ss.tape_in_view(env_d, env_i, pose)["visible"] < 0.9
