@@ -104,28 +104,28 @@ def window_before(road, s_file: float, direction: str, window: float) -> np.ndar
 
 class Damage:
     """The damage of a road's markings against its intact base, texel for texel (the floors
-    are identical, tests/test_sim_worlds.py): tape lost (missing or faded) and stray tape
-    added, within ``reach`` m of the centreline over ``window`` m of road."""
+    are identical, tests/test_sim_worlds.py): tape lost (missing or faded: darker by more than
+    ``threshold`` gray levels) and stray tape added (brighter), on the texels whose nearest
+    centreline waypoint lies in the ``window`` m of road and which lie within the lane's half
+    width + ``reach`` m of it (a texel nearer another stretch of the road counts there)."""
 
     def __init__(self, damaged, intact, window: float, threshold: int = 25, reach: float = 0.5):
-        self.road, self.world, self.window = damaged.road, damaged, window
-        self.diff = damaged.gray.astype(np.int16) - intact.gray.astype(np.int16)
-        self.threshold = threshold
-        self.reach = self.road.half_width + reach
+        from scipy.spatial import cKDTree
+        self.road, self.window = damaged.road, window
+        diff = damaged.gray.astype(np.int16) - intact.gray.astype(np.int16)
+        rows, cols = np.nonzero(np.abs(diff) > threshold)  # the changed texels only
+        xy = np.stack([damaged.x0 + (cols + 0.5) * damaged.res, damaged.y1 - (rows + 0.5) * damaged.res], 1)
+        dist, nearest = cKDTree(self.road.points).query(xy)
+        keep = dist < self.road.half_width + reach
+        self.nearest, self.lost = nearest[keep], diff[rows, cols][keep] < 0
+        self.area = damaged.res ** 2 * 1e4  # cm^2 a texel
 
     def before(self, s_file: float, direction: str) -> dict:
         """Tape lost and stray tape (cm^2) on the ``window`` m of road a run in ``direction``
         drives before the arc length ``s_file`` (m, file order)."""
-        import cv2
-        road, w = self.road, self.world
-        pts = road.points[window_before(road, s_file, direction, self.window)]
-        px = np.stack([(pts[:, 0] - w.x0) / w.res, (w.y1 - pts[:, 1]) / w.res], 1)
-        near = np.zeros(self.diff.shape, np.uint8)
-        cv2.polylines(near, [np.round(px).astype(np.int32)], False, 1, int(round(2 * self.reach / w.res)))
-        sub = self.diff[near > 0]
-        area = w.res ** 2 * 1e4  # cm^2 a texel
-        return {"tape_lost_cm2": round(float((sub < -self.threshold).sum() * area), 1),
-                "stray_cm2": round(float((sub > self.threshold).sum() * area), 1)}
+        inside = np.isin(self.nearest, window_before(self.road, s_file, direction, self.window))
+        return {"tape_lost_cm2": round(float((inside & self.lost).sum() * self.area), 1),
+                "stray_cm2": round(float((inside & ~self.lost).sum() * self.area), 1)}
 
     def rank(self, s_file: float, direction: str, step: float = 0.25) -> dict:
         """The damage before ``s_file`` with, for each measure, the fraction of the road's
@@ -333,7 +333,7 @@ def figure(road_name: str, spots: list[dict], stops: list[dict], damaged, intact
     import matplotlib.pyplot as plt
 
     own = road_name != intact.road.name  # a damaged road: compared with its intact base
-    shown = [s for s in spots if (s["damaged_stops"] if own else s["intact_stops"]) > 0][:show]
+    shown = [s for s in spots if any(stops[k]["road"] == road_name for k in s["members"])][:show]
     fig = plt.figure(figsize=(4.5 + 4.6 * max(len(shown), 1), 4.6), constrained_layout=True)
     grid = fig.add_gridspec(2, 1 + 2 * max(len(shown), 1))
     ax = fig.add_subplot(grid[:, 0])

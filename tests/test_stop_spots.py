@@ -31,6 +31,9 @@ def test_window_before_runs_in_driving_order_and_ends_at_the_place():
     assert ccw[-1] == k and cw[-1] == k
     assert ccw[0] == k - 50 and cw[0] == k + 50  # 0.5 m of 0.01 m waypoints before it
     assert np.all(np.diff(ccw) == 1) and np.all(np.diff(cw) == -1)
+    n = len(road.points)  # across the loop's start
+    wrap = ss.window_before(road, 5 * road.spacing, "ccw", 0.5)
+    assert wrap[0] == n - 45 and wrap[-1] == 5 and np.all(np.diff(wrap) % n == 1)
 
 
 def test_corners_of_known_roads_and_their_turn_each_way():
@@ -57,6 +60,14 @@ def test_damage_is_zero_on_the_intact_road_and_found_on_the_damaged_one():
     lost = [dmg.before(s, "ccw")["tape_lost_cm2"] for s in places]
     stray = [dmg.before(s, "ccw")["stray_cm2"] for s in places]
     assert min(lost) > 0 and max(stray) > 0  # gaps 0.15 and fade 0.2 everywhere; 12 stray marks here and there
+    # windows that tile the loop count every changed texel once: a band reaching past the window
+    # (a round-capped stroke, or the lane's neighbouring stretch) would count texels twice
+    whole = ss.Damage(damaged, intact, window=2 * intact.road.length).before(0.0, "ccw")
+    m = 15
+    tile = ss.Damage(damaged, intact, window=intact.road.length / m)
+    tiles = [tile.before((i + 1) * intact.road.length / m, "ccw") for i in range(m)]
+    assert sum(t["tape_lost_cm2"] for t in tiles) == pytest.approx(whole["tape_lost_cm2"], rel=0.03)
+    assert sum(t["stray_cm2"] for t in tiles) == pytest.approx(whole["stray_cm2"], rel=0.03)
     worst = places[int(np.argmax(lost))]
     # every other position has less (the position itself is among the road's positions)
     assert dmg.rank(worst, "ccw", step=0.5)["tape_lost_rank"] == round(1 - 1 / len(places), 2)
@@ -116,3 +127,15 @@ def test_tape_in_view_is_whole_on_the_intact_road_and_less_on_the_damaged_one():
     same = ss.tape_in_view(env_i, env_i, pose)
     assert same["lane_px"] > 100 and same["visible"] == 1.0 and same["stray_px"] == 0
     assert ss.tape_in_view(env_d, env_i, pose)["visible"] < 0.9
+
+
+def test_the_room_brightness_counts_what_the_room_adds():
+    """Where a lamp's pool of light lies beside lshape's lane (a stop spot of the validation
+    runs), the room makes hundreds of pixels as bright as tape; the road without its room makes
+    none, and its lane is all visible."""
+    env_i, env_b = ss._clean_env("lshape", "results_skyline"), ss._clean_env("lshape", "results_skyline", room=False)
+    pose = (-1.18, -1.51, 0.98)
+    lit = ss.tape_in_view(env_i, env_i, pose, env_bare=env_b)
+    bare = ss.tape_in_view(env_b, env_b, pose, env_bare=env_b)
+    assert lit["room_bright_px"] > 300 and lit["lane_px"] == bare["lane_px"] > 50
+    assert bare["room_bright_px"] == 0 and bare["visible"] == 1.0 and bare["stray_px"] == 0

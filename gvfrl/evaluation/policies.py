@@ -533,9 +533,9 @@ def _build_checkpoint(pcfg, env, seed: int) -> DrivingPolicy:
             noise = None if loc is None else localization_from_config(loc, _dt(env), seed, _map_name(env))
             lowdim = LowDimSource(noise, getattr(module, "lowdim_keys", ("alpha", "beta")),
                                   getattr(module, "beta_ahead_m", 0.0))
-    elif get_opt(pcfg, "lowdim_predictor"):
-        raise ValueError(f"policy.lowdim_predictor: the policy at {pcfg.path} does not read lowdim "
-                         "(only the oracle, algo=lowdim_bcq, does)")
+    elif get_opt(pcfg, "lowdim_predictor") or get_opt(pcfg, "lowdim_predicted") is not None:
+        raise ValueError(f"policy.lowdim_predictor / lowdim_predicted: the policy at {pcfg.path} does not read "
+                         "lowdim (only the oracle, algo=lowdim_bcq, does)")
     return TensorDictPolicy(module, device, pcfg.action_key, seed, lowdim=lowdim)
 
 
