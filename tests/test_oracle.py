@@ -269,3 +269,32 @@ def test_lowdim_source_computes_beta_ahead_in_closed_loop():
     assert abs(want[0] - info["alpha"]) > 0.01  # the shift is seen
     with pytest.raises(ValueError, match="distance"):
         LowDimSource(keys=("alpha", "beta_ahead"))
+
+
+def test_mixed_lowdim_keeps_the_true_beta_ahead_beside_a_predicted_alpha():
+    """MixedLowDim on an oracle of [alpha, beta_ahead]: the predicted column comes from the
+    predictor, the other is the simulator's beta_ahead on the road in the driving direction
+    (0.5 / 1.6 rad to the inside of the circle's turn, both ways round); both are reset."""
+    from gvfrl.envs.jackal import JackalLaneEnv
+    from gvfrl.evaluation.policies import LowDimSource, MixedLowDim
+
+    class Fixed:  # a predictor's stand-in: always 0.25 for both labels
+        resets = 0
+
+        def reset(self, env):
+            Fixed.resets += 1
+
+        def __call__(self, info, obs=None):
+            return np.array([0.25, 0.25], np.float32)
+
+    for direction, sign in (("ccw", 1.0), ("cw", -1.0)):
+        env = JackalLaneEnv(road="circle", direction=direction, start_s=1.0, start_offset=0.0, start_heading=0.0)
+        _, info = env.reset(seed=0)
+        mixed = MixedLowDim(Fixed(), LowDimSource(keys=("alpha", "beta_ahead"), beta_ahead_m=0.5), [True, False])
+        mixed.reset(env)
+        got = mixed(info, obs={})
+        assert got[0] == pytest.approx(0.25) and got[1] == pytest.approx(sign * 0.5 / 1.6, abs=0.01), direction
+        other = MixedLowDim(Fixed(), LowDimSource(keys=("alpha", "beta_ahead"), beta_ahead_m=0.5), [False, True])
+        other.reset(env)
+        assert other(info, obs={}) == pytest.approx([info["alpha"], 0.25], abs=1e-6)
+    assert Fixed.resets == 4
