@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
 import os
@@ -90,6 +91,11 @@ def cluster(values: list[float], length: float, radius: float) -> list[list[int]
     if len(groups) > 1 and values[order[0]] + length - values[order[-1]] < radius:
         groups[0] = groups.pop() + groups[0]  # the loop closes
     return groups
+
+
+def loop_gap(a, b, length: float):
+    """Distance (m) between arc lengths ``a`` and ``b`` on a loop of ``length`` m, either way round."""
+    return np.abs((np.asarray(a) - b + length / 2) % length - length / 2)
 
 
 def window_before(road, s_file: float, direction: str, window: float) -> np.ndarray:
@@ -159,17 +165,18 @@ def corners(road, sharp: float = 0.6, merge: float = 0.4) -> list[dict]:
         return []
     start = int(np.flatnonzero(~tight)[0])  # walk the loop from a waypoint outside any corner
     out, run = [], []
+
+    def close(run):
+        out.append({"s_m": round(float(run[len(run) // 2] * road.spacing), 2),
+                    "radius_m": round(float(1.0 / kappa[run].max()), 2)})
     for i in list(range(start, len(kappa))) + list(range(start)):
         if tight[i]:
             run.append(i)
         elif run:
-            mid = run[len(run) // 2]
-            out.append({"s_m": round(float(mid * road.spacing), 2),
-                        "radius_m": round(float(1.0 / kappa[run].max()), 2)})
+            close(run)
             run = []
     if run:
-        mid = run[len(run) // 2]
-        out.append({"s_m": round(float(mid * road.spacing), 2), "radius_m": round(float(1.0 / kappa[run].max()), 2)})
+        close(run)
     out.sort(key=lambda c: c["s_m"])
     merged = []
     for c in out:  # a bend whose radius wobbles across the threshold is one corner
@@ -187,7 +194,8 @@ def corner_table(road, group: list[dict], base: str, damages: dict, reach: float
     the corner's centre and nearer to it than to any other corner (on the damaged roads, and on
     the intact base), the corner's turn, and the damage on the metre of road before its centre."""
     cs = corners(road)
-    gap = lambda a, b: abs((a - b + road.length / 2) % road.length - road.length / 2)  # noqa: E731
+    def gap(a, b):
+        return float(loop_gap(a, b, road.length))
     nearest = {}
     for i, st in enumerate(group):
         if cs:
@@ -265,7 +273,7 @@ def visibility(stops: list[dict], road, env_damaged, env_intact, env_bare, near:
         here = at(j)
         _push(dep, here)
         s_all = road.nearest_index(np.stack([tr["x"], tr["y"]], 1)) * road.spacing
-        d = np.abs((s_all - s_all[j] + road.length / 2) % road.length - road.length / 2)
+        d = loop_gap(s_all, s_all[j], road.length)
         cand = np.flatnonzero((d < near) & (tr["t"] < tr["t"][j] - gap_s))
         passes = []
         for group in (np.split(cand, np.flatnonzero(np.diff(cand) > 1) + 1) if len(cand) else []):
@@ -307,9 +315,11 @@ def _render(env, pose) -> np.ndarray:
     return sim.render_policy()
 
 
+@functools.lru_cache(maxsize=None)
 def _clean_env(road: str, experiment: str | None, room: bool = True):
     """The evaluation's env of ``road`` with the ``experiment``'s camera, image effects off
-    (``room=False``: without the room, floor and tape only)."""
+    (``room=False``: without the room, floor and tape only); built once per arguments (a
+    render sets the vehicle's pose itself, so the measures and the figures share it)."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
